@@ -1,0 +1,63 @@
+"""symquad: a quadcopter's equations of motion built symbolically in CasADi.
+
+One symbolic model (:func:`build_model`) is the source of generated C code, exact
+linearisations, controllers and simulations.
+
+Examples
+--------
+>>> import symquad
+>>> model = symquad.build_model(symquad.presets.gibiansky())
+>>> round(model.params.hover_speed, 1)
+639.3
+"""
+
+from importlib.metadata import PackageNotFoundError, version as _version
+
+from . import presets
+from .errors import CodegenError, ParameterError, SimulationError, SymquadError, TrimError
+from .model import INPUT_LABELS, STATE_LABELS, STATE_UNITS, QuadModel, build_model, dynamics
+from .params import (
+    PARAM_LABELS,
+    QuadParams,
+    RotorLayout,
+    drag_torque_constant,
+    load_params,
+    params_from_toml,
+    params_to_toml,
+    plus_layout,
+    save_params,
+    thrust_constant,
+    x_layout,
+)
+
+try:
+    __version__ = _version("symquad")
+except PackageNotFoundError:  # running from a source tree that was never installed
+    __version__ = "0+unknown"
+
+__all__ = [
+    "__version__",
+    "presets",
+    "SymquadError",
+    "ParameterError",
+    "TrimError",
+    "CodegenError",
+    "SimulationError",
+    "QuadParams",
+    "RotorLayout",
+    "plus_layout",
+    "x_layout",
+    "thrust_constant",
+    "drag_torque_constant",
+    "PARAM_LABELS",
+    "params_to_toml",
+    "params_from_toml",
+    "load_params",
+    "save_params",
+    "QuadModel",
+    "build_model",
+    "dynamics",
+    "STATE_LABELS",
+    "STATE_UNITS",
+    "INPUT_LABELS",
+]

@@ -1,0 +1,91 @@
+"""The allocation (mixer) matrix: from squared rotor speeds to thrust and body torques.
+
+``[T, tau_phi, tau_theta, tau_psi] = M @ gamma`` with ``gamma_i = w_i**2`` [rad^2/s^2].
+Column ``i`` of ``M`` is ``(k, k r_iy, -k r_ix, s_i b)``: the thrust of rotor ``i``, the
+torque ``r_i x (0, 0, k)`` of that thrust, and its reaction yaw torque. For the "+" layout
+this is the paper's eq. (18); its inverse gives the motor commands of eq. (27).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .errors import ParameterError
+from .params import N_ROTORS, QuadParams
+
+__all__ = ["allocation_matrix", "allocation_matrix_sym", "mixer_matrix", "VIRTUAL_INPUT_LABELS",
+           "VIRTUAL_INPUT_UNITS"]
+
+VIRTUAL_INPUT_LABELS: tuple[str, ...] = ("T", "tau_phi", "tau_theta", "tau_psi")
+VIRTUAL_INPUT_UNITS: tuple[str, ...] = ("N", "N m", "N m", "N m")
+
+
+def allocation_matrix(params: QuadParams) -> np.ndarray:
+    """The 4x4 allocation matrix ``M`` of a parameter set.
+
+    Parameters
+    ----------
+    params : QuadParams
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (4, 4); rows ``T`` [N], ``tau_phi``, ``tau_theta``, ``tau_psi`` [N m];
+        columns ``gamma_1..gamma_4`` [rad^2/s^2].
+
+    Examples
+    --------
+    >>> from symquad import presets
+    >>> M = allocation_matrix(presets.gibiansky())
+    >>> (M[1] / (0.25 * 3e-6)).round(12).tolist()  # tau_phi = L k (g1 - g3), eq. (18)
+    [1.0, 0.0, -1.0, 0.0]
+    """
+    if not isinstance(params, QuadParams):
+        raise ParameterError(f"params must be a QuadParams, got {type(params).__name__}")
+    return np.array(allocation_matrix_sym(params.to_vector()))
+
+
+def allocation_matrix_sym(p):
+    """The allocation matrix as an expression of a parameter vector ``p`` (any CasADi type)."""
+    k, b = p[5], p[6]
+    cols = []
+    for i in range(N_ROTORS):
+        rx, ry = p[9 + 3 * i], p[10 + 3 * i]
+        s = p[9 + 3 * N_ROTORS + i]
+        cols.append(ca.vertcat(k, k * ry, -k * rx, s * b))
+    return ca.horzcat(*cols)
+
+
+def mixer_matrix(params: QuadParams, rcond: float = 1e-9) -> np.ndarray:
+    """The inverse of the allocation matrix: ``gamma = mixer @ [T, tau_phi, tau_theta, tau_psi]``.
+
+    Parameters
+    ----------
+    params : QuadParams
+    rcond : float
+        Singular values below ``rcond`` times the largest count as zero.
+
+    Returns
+    -------
+    numpy.ndarray, shape (4, 4)
+
+    Raises
+    ------
+    ParameterError
+        If the layout cannot produce thrust, roll, pitch and yaw torque independently (for
+        example every rotor spinning the same way).
+    """
+    M = allocation_matrix(params)
+    # Scale the rows to comparable size before judging the rank.
+    scale = np.abs(M).max(axis=1)
+    scale[scale == 0] = 1.0
+    Ms = M / scale[:, None]
+    sv = np.linalg.svd(Ms, compute_uv=False)
+    if sv[-1] <= rcond * sv[0]:
+        rank = int(np.sum(sv > rcond * sv[0]))
+        raise ParameterError(
+            f"layout {params.layout.name!r} (spins {params.layout.spins}) cannot control thrust, roll, pitch "
+            f"and yaw independently: its allocation matrix has rank {rank} < 4"
+        )
+    return np.linalg.solve(M, np.eye(N_ROTORS))
