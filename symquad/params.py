@@ -406,7 +406,7 @@ class QuadParams:
     @property
     def max_thrust(self) -> float:
         """Total thrust with every rotor at ``w_max`` [N]."""
-        return N_ROTORS * self.k * self.w_max**2
+        return N_ROTORS * self.k * self.w_max * self.w_max
 
     @property
     def thrust_to_weight(self) -> float:
