@@ -16,6 +16,18 @@ from importlib.metadata import PackageNotFoundError, version as _version
 from . import presets
 from .errors import CodegenError, ParameterError, SimulationError, SymquadError, TrimError
 from .model import INPUT_LABELS, STATE_LABELS, STATE_UNITS, QuadModel, build_model, dynamics
+from .trim import OperatingPoint, hover_trim, trim
+from .linear import (
+    RankReport,
+    channels,
+    controllability,
+    discretize,
+    eigenvalues,
+    jacobians,
+    linearize,
+    observability,
+)
+from .linexport import linear_from_json, linear_to_dict, linear_to_json, load_linear, save_linear
 from .params import (
     PARAM_LABELS,
     QuadParams,
@@ -60,4 +72,20 @@ __all__ = [
     "STATE_LABELS",
     "STATE_UNITS",
     "INPUT_LABELS",
+    "OperatingPoint",
+    "hover_trim",
+    "trim",
+    "linearize",
+    "jacobians",
+    "channels",
+    "eigenvalues",
+    "controllability",
+    "observability",
+    "discretize",
+    "RankReport",
+    "linear_to_dict",
+    "linear_to_json",
+    "linear_from_json",
+    "save_linear",
+    "load_linear",
 ]
