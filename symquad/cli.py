@@ -76,8 +76,45 @@ def _add_info(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run_info)
 
 
+# ----- linearize -----------------------------------------------------------------------
+def _run_linearize(args: argparse.Namespace) -> int:
+    from .errors import ParameterError
+    from .linear import linearize
+    from .linexport import linear_to_json, linear_to_text, save_linear
+    from .model import build_model
+    from .trim import trim
+
+    if args.format in ("npz", "mat") and not args.out:
+        raise ParameterError(f"--format {args.format} writes a binary file: give --out FILE")
+    model = build_model(params_from_args(args))
+    op = trim(model, velocity=args.velocity, yaw=args.yaw)
+    sys_ = linearize(model, op, outputs=args.outputs, inputs=args.inputs)
+    if args.out:
+        print(f"wrote {save_linear(sys_, args.out, format=args.format)}")
+    else:
+        print(linear_to_json(sys_) if args.format == "json" else linear_to_text(sys_))
+    return 0
+
+
+def _add_linearize(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("linearize", help="exact linear model about hover or steady flight",
+                       description="Trim the model (hover, or steady flight at --velocity) and write its exact "
+                                   "linearisation: JSON on stdout by default.")
+    add_params_arguments(p)
+    p.add_argument("--velocity", nargs=3, type=float, metavar=("VX", "VY", "VZ"), default=(0.0, 0.0, 0.0),
+                   help="inertial velocity of the trim [m/s] (default: hover)")
+    p.add_argument("--yaw", type=float, default=0.0, metavar="RAD", help="yaw angle of the trim [rad]")
+    p.add_argument("--inputs", choices=("rotors", "virtual"), default="rotors",
+                   help="rotor speeds w1..w4 or virtual inputs T, tau_phi, tau_theta, tau_psi")
+    p.add_argument("--outputs", choices=("full", "attitude", "position"), default="full",
+                   help="full state, attitude (phi theta psi) or position and yaw (x y z psi)")
+    p.add_argument("--format", choices=("json", "npz", "mat", "text"), default="json", help="output format")
+    p.add_argument("--out", metavar="FILE", default=None, help="write to FILE (required for npz and mat)")
+    p.set_defaults(func=_run_linearize)
+
+
 #: Functions that add one subcommand each; a subcommand sets ``func`` to its runner.
-_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_info]
+_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_info, _add_linearize]
 
 
 def build_parser() -> argparse.ArgumentParser:

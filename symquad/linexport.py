@@ -34,10 +34,11 @@ from .params import QuadParams, RotorLayout
 from .trim import OperatingPoint
 
 __all__ = ["linear_to_dict", "linear_from_dict", "linear_to_json", "linear_from_json", "save_linear",
-           "load_linear", "EXPORT_FORMATS"]
+           "load_linear", "linear_to_text", "EXPORT_FORMATS"]
 
 #: File formats of :func:`save_linear` (``load_linear`` reads ``json`` and ``npz``).
-EXPORT_FORMATS = ("json", "npz", "mat")
+EXPORT_FORMATS = ("json", "npz", "mat", "text")
+_SUFFIXES = {"json": "json", "npz": "npz", "mat": "mat", "txt": "text", "text": "text"}
 _FORMAT_TAG = "symquad-linear-1"
 _MATRICES = ("A", "B", "C", "D")
 
@@ -166,9 +167,19 @@ def linear_from_dict(d: dict[str, Any]) -> control.StateSpace:
     return sys
 
 
-def linear_to_json(sys: control.StateSpace, indent: int | None = 1) -> str:
-    """The JSON text of :func:`linear_to_dict` (floats written exactly, by ``repr``)."""
-    return json.dumps(linear_to_dict(sys), indent=indent)
+def linear_to_json(sys: control.StateSpace) -> str:
+    """The JSON text of :func:`linear_to_dict`: one key per line, one matrix row per line.
+
+    Floats are written exactly (shortest ``repr``), so reading the text back gives equal values.
+    """
+    items = []
+    for key, value in linear_to_dict(sys).items():
+        if key in _MATRICES and value:
+            rows = ",\n".join("  " + json.dumps(r) for r in value)
+            items.append(f" {json.dumps(key)}: [\n{rows}\n ]")
+        else:
+            items.append(f" {json.dumps(key)}: {json.dumps(value)}")
+    return "{\n" + ",\n".join(items) + "\n}"
 
 
 def linear_from_json(text: str) -> control.StateSpace:
@@ -195,12 +206,43 @@ def linear_from_json(text: str) -> control.StateSpace:
     return linear_from_dict(d)
 
 
+def linear_to_text(sys: control.StateSpace) -> str:
+    """A readable summary: the operating point and the named matrices.
+
+    Examples
+    --------
+    >>> from symquad import build_model, hover_trim, linearize
+    >>> m = build_model()
+    >>> print(linear_to_text(linearize(m, hover_trim(m))).splitlines()[0])
+    linear model gibiansky_hover_rotors: 12 states, 4 inputs (rotors), 12 outputs (full), continuous time
+    """
+    d = linear_to_dict(sys)
+    time = "continuous time" if d["dt"] == 0 else f"discrete time, dt = {d['dt']} s"
+    lines = [f"linear model {d['name']}: {len(d['states'])} states, {len(d['inputs'])} inputs "
+             f"({d['input_set'] or 'custom'}), {len(d['outputs'])} outputs ({d['output_set'] or 'custom'}), {time}"]
+    op = d["operating_point"]
+    if op is not None:
+        lines.append(f"operating point: {op['kind']}, velocity {op['velocity']} m/s, yaw {op['yaw']:.6g} rad, "
+                     f"residual {op['residual']:.3g}, parameter set {d['params']['name']!r}")
+    fmt = " {:>10.4g}".format
+    lines.append("x0: " + ", ".join(f"{n} = {v:.6g}" for n, v in zip(d["states"], d["x0"])))
+    lines.append("u0: " + ", ".join(f"{n} = {v:.6g}" for n, v in zip(d["inputs"], d["u0"])))
+    for key, rows, cols in (("A", "states", "states"), ("B", "states", "inputs"),
+                            ("C", "outputs", "states"), ("D", "outputs", "inputs")):
+        lines += ["", f"{key} (rows: {rows}, columns: {cols})",
+                  " " * 10 + "".join(f" {c:>10}" for c in d[cols])]
+        for name, row in zip(d[rows], d[key]):
+            lines.append(f"{name:>10}" + "".join(fmt(v + 0.0) for v in row))
+    return "\n".join(lines)
+
+
 def _format(path: Path, fmt: str | None, allowed: tuple[str, ...]) -> str:
     if fmt is None:
-        fmt = path.suffix.lower().lstrip(".")
+        fmt = _SUFFIXES.get(path.suffix.lower().lstrip("."), "")
         if fmt not in allowed:
             raise ParameterError(f"cannot tell the format of {str(path)!r} from its suffix; "
-                                 f"use one of {', '.join('.' + a for a in allowed)} or give format")
+                                 f"use one of {', '.join(k for k, v in _SUFFIXES.items() if v in allowed)} "
+                                 f"or give format")
     return as_choice("format", fmt, allowed)
 
 
@@ -255,8 +297,8 @@ def save_linear(sys: control.StateSpace, path: str | Path, format: str | None = 
     sys : control.StateSpace
     path : str or Path
         Output file; its folder must exist.
-    format : {"json", "npz", "mat"}, optional
-        By default taken from the suffix of ``path``.
+    format : {"json", "npz", "mat", "text"}, optional
+        By default taken from the suffix of ``path`` (``.txt`` for text).
 
     Returns
     -------
@@ -274,6 +316,8 @@ def save_linear(sys: control.StateSpace, path: str | Path, format: str | None = 
         data = (linear_to_json(sys) + "\n").encode("utf-8")
     elif fmt == "npz":
         data = _npz_bytes(d)
+    elif fmt == "text":
+        data = (linear_to_text(sys) + "\n").encode("utf-8")
     else:
         data = _mat_bytes(d)
     _write_atomic(path, data)

@@ -196,3 +196,16 @@ def test_dynamics_works_on_mx(model):
     rng = np.random.default_rng(SEED)
     xv, uv = rng.normal(size=12), rng.uniform(0, 900, 4)
     assert_allclose(np.array(f(xv, uv, model.p0)).ravel(), model.rhs(xv, uv), rtol=1e-14, atol=1e-14)
+
+
+@pytest.mark.parametrize("phi, theta", [(0.3, 0.0), (0.0, -0.4), (0.5, 0.6), (-0.7, 0.2)])
+def test_eq26_tilt_compensated_thrust_holds_altitude(model, phi, theta):
+    # Eq. (26): T = m g / (cos(theta) cos(phi)) keeps vz' = 0 at rest: true for R = Rz Ry Rx, whose
+    # (3,3) entry is cos(theta) cos(phi). The printed eq. (2) has (3,3) = cos(theta), which would
+    # contradict (26): a second sign that (2) is wrong.
+    p = model.params
+    w = np.sqrt(p.mass * p.gravity / (np.cos(theta) * np.cos(phi)) / (4 * p.k))
+    x = np.zeros(12)
+    x[6:9] = [phi, theta, 0.9]
+    assert model.rhs(x, [w] * 4)[5] == pytest.approx(0.0, abs=1e-12)
+    assert np.array(model.rotation(x))[2, 2] == pytest.approx(np.cos(theta) * np.cos(phi), rel=1e-15)

@@ -1,0 +1,434 @@
+"""Nonlinear closed-loop simulation: the plant with the sampled PID controller.
+
+The controller of :mod:`symquad.controller` samples the state every ``period`` seconds and
+holds its rotor-speed command (zero-order hold); the plant (:func:`symquad.model.dynamics`
+plus the external disturbances) is integrated over each period by ``n_substeps`` fixed RK4
+steps of ``dt`` (:mod:`symquad.integrate`), or by CVODES as the accurate reference.
+
+The closed-loop step (controller update, hold, RK4 substeps) is one CasADi Function
+``cl_step(xa, r, d, p, c)`` of the augmented state ``xa = [x (12), xi (4)]``, the setpoints
+``r`` (4), the disturbance ``d = [F (3, inertial, N), tau (3, body, N m)]``, the plant
+parameters ``p`` (25) and the controller vector ``c``. ``cl_rollout`` is its ``mapaccum``
+over a chunk of periods, so the loop over periods runs inside (compiled) CasADi; Python
+only loops over chunks and checks each for divergence. Backends:
+
+``"compiled"`` (default)
+    ``cl_step`` and ``cl_rollout`` generated as C, compiled and cached by
+    :func:`symquad.codegen.load_functions`;
+``"casadi"``
+    the same Functions in CasADi's virtual machine;
+``"cvodes"``
+    ``casadi.integrator`` (CVODES, tolerances ``rtol``, ``atol``) over each period, the
+    controller evaluated in between: the accurate reference, slow.
+
+Setpoints and disturbances are sampled at the controller instants and held over the period.
+Divergence (a non-finite state or ``|theta| >= theta_limit``) stops the run: the result
+keeps the samples before it, with ``status="diverged"`` and the time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import casadi as ca
+import numpy as np
+
+from ._checks import as_choice, as_float, as_positive, as_vector
+from .controller import (CONTROLLER_STATE_LABELS, N_C, N_XI, SETPOINT_LABELS, PIDController,
+                         control_law)
+from .allocation import VIRTUAL_INPUT_LABELS, VIRTUAL_INPUT_UNITS
+from .errors import ParameterError, SimulationError
+from .integrate import rk4
+from .model import INPUT_LABELS, INPUT_UNITS, N_INPUTS, N_PARAMS, N_STATES, STATE_LABELS, STATE_UNITS, \
+    QuadModel, dynamics
+from .params import params_to_toml
+from .results import SimResult
+
+__all__ = ["simulate", "closed_loop", "ClosedLoop", "closed_loop_functions", "BACKENDS",
+           "DISTURBANCE_LABELS", "DEFAULT_THETA_LIMIT"]
+
+#: Integration backends of :func:`simulate`.
+BACKENDS: tuple[str, ...] = ("compiled", "casadi", "cvodes")
+#: The disturbance vector: inertial force [N] and body torque [N m].
+DISTURBANCE_LABELS: tuple[str, ...] = ("Fx", "Fy", "Fz", "tau_dx", "tau_dy", "tau_dz")
+_DIST_UNITS = ("N",) * 3 + ("N m",) * 3
+#: Default ``|theta|`` at which a run counts as diverged [rad] (the Euler singularity is at 90 deg).
+DEFAULT_THETA_LIMIT = math.radians(89.0)
+_N_XA = N_STATES + N_XI
+_CMD_LABELS = tuple(f"{n}_cmd" for n in VIRTUAL_INPUT_LABELS)
+
+
+def _plant_rhs(x, u, p, d):
+    """``xdot`` of the model plus an inertial force ``d[0:3]`` and a body torque ``d[3:6]``."""
+    xdot = dynamics(x, u, p)["xdot"]
+    inertia = p[2:5]
+    return xdot + ca.vertcat(ca.DM.zeros(3), d[0:3] / p[0], ca.DM.zeros(3), d[3:6] / inertia)
+
+
+def closed_loop_functions(antiwindup: str, n_substeps: int = 1, chunk: int = 1000) -> dict[str, ca.Function]:
+    """The closed-loop step and rollout as CasADi Functions.
+
+    Parameters
+    ----------
+    antiwindup : str
+        One of :data:`symquad.controller.ANTIWINDUP`.
+    n_substeps : int
+        RK4 steps per controller period (``dt = period / n_substeps``).
+    chunk : int
+        Number of controller periods the rollout covers.
+
+    Returns
+    -------
+    dict
+        ``cl_step(xa, r, d, p, c) -> (xa_next, w, v_cmd, v_sat, n_sat)`` and
+        ``cl_rollout`` (its ``mapaccum`` over ``chunk`` periods: ``r`` and ``d`` have one
+        column per period, the outputs one column per period).
+
+    Examples
+    --------
+    >>> fns = closed_loop_functions("reset", 2, 10)
+    >>> fns["cl_rollout"].size_in("r")
+    (4, 10)
+    """
+    if not isinstance(n_substeps, int) or n_substeps < 1:
+        raise ParameterError(f"n_substeps must be an integer >= 1, got {n_substeps!r}")
+    if not isinstance(chunk, int) or chunk < 1:
+        raise ParameterError(f"chunk must be an integer >= 1, got {chunk!r}")
+    xa = ca.SX.sym("xa", _N_XA)
+    r = ca.SX.sym("r", len(SETPOINT_LABELS))
+    d = ca.SX.sym("d", len(DISTURBANCE_LABELS))
+    p = ca.SX.sym("p", N_PARAMS)
+    c = ca.SX.sym("c", N_C)
+    x, xi = xa[:N_STATES], xa[N_STATES:]
+    law = control_law(x, xi, r, c, antiwindup)
+    w = law["w"]
+    x_next = rk4(lambda z: _plant_rhs(z, w, p, d), x, c[3], n_substeps)
+    outs = [ca.vertcat(x_next, law["xi_next"]), w, law["v_cmd"], law["v_sat"], law["n_sat"]]
+    outs = ca.cse(outs) if hasattr(ca, "cse") else outs
+    names_out = ["xa_next", "w", "v_cmd", "v_sat", "n_sat"]
+    step = ca.Function("cl_step", [xa, r, d, p, c], outs, ["xa", "r", "d", "p", "c"], names_out)
+    rollout = step.mapaccum("cl_rollout", chunk)
+    return {"cl_step": step, "cl_rollout": rollout}
+
+
+def _load(functions: dict[str, ca.Function], backend: str, name: str, cache_dir) -> dict[str, ca.Function]:
+    if backend != "compiled":
+        return functions
+    try:
+        from .codegen import load_functions
+    except ImportError as exc:  # pragma: no cover - codegen is part of the package
+        raise SimulationError(f"backend 'compiled' needs symquad.codegen: {exc}") from None
+    return load_functions(list(functions.values()), name=name, backend="compiled", cache_dir=cache_dir)
+
+
+def _time_function(name: str, fun: Any) -> Callable[[float], np.ndarray] | None:
+    if fun is None:
+        return None
+    if callable(fun):
+        return fun
+    const = as_vector(name, fun, 3)
+    return lambda t: const
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedLoop:
+    """A plant and a controller ready to simulate. Build it with :func:`closed_loop`.
+
+    Attributes
+    ----------
+    model : QuadModel
+        The plant (its bound parameters are the plant's).
+    controller : PIDController
+        The controller (its parameters may differ from the plant's: mismatch).
+    dt : float
+        RK4 step [s]; ``controller.period = n_substeps * dt``.
+    n_substeps : int
+    backend : str
+    functions : dict
+        ``cl_step`` and ``cl_rollout`` (compiled externals for ``"compiled"``), or the
+        CVODES integrator ``plant`` for ``"cvodes"``.
+    chunk : int
+        Periods per rollout call.
+    """
+
+    model: QuadModel
+    controller: PIDController
+    dt: float
+    n_substeps: int
+    backend: str
+    functions: dict[str, ca.Function] = field(repr=False)
+    chunk: int = 1000
+
+    def run(self, x0: Any = None, t_final: float = 10.0, *, force: Any = None, torque: Any = None,
+            xi0: Any = None, theta_limit: float = DEFAULT_THETA_LIMIT, meta: dict | None = None) -> SimResult:
+        """Simulate from ``x0`` for ``t_final`` seconds.
+
+        Parameters
+        ----------
+        x0 : array_like (12,), optional
+            Initial state (default: at rest, level, at the origin).
+        t_final : float
+            Duration [s], rounded up to whole controller periods.
+        force, torque : callable or 3 floats, optional
+            External force on the body in the inertial frame [N] and torque in the body
+            frame [N m], constant or functions of time [s]; sampled at the controller
+            instants and held over the period.
+        xi0 : array_like (4,), optional
+            Initial integrator states (zeros).
+        theta_limit : float
+            ``|theta|`` [rad] at which the run stops as diverged, in (0, pi/2].
+        meta : dict, optional
+            Extra JSON-able entries for :attr:`SimResult.meta`.
+
+        Returns
+        -------
+        SimResult
+
+        Raises
+        ------
+        ParameterError
+            On a bad argument (a wrong shape, non-finite value, or ``|theta0|`` at the limit).
+        """
+        x0v = np.zeros(N_STATES) if x0 is None else as_vector("x0", x0, N_STATES)
+        xi0v = np.zeros(N_XI) if xi0 is None else as_vector("xi0", xi0, N_XI)
+        t_final = as_positive("t_final", t_final, "s")
+        theta_limit = as_positive("theta_limit", theta_limit, "rad")
+        if theta_limit > math.pi / 2:
+            raise ParameterError(f"theta_limit must be in (0, pi/2] rad, got {theta_limit!r}")
+        if abs(x0v[7]) >= theta_limit:
+            raise ParameterError(f"x0 has |theta| = {abs(x0v[7]):.4g} rad, at or beyond theta_limit "
+                                 f"{theta_limit:.4g} rad")
+        fx, tx = _time_function("force", force), _time_function("torque", torque)
+        period = self.controller.period
+        n = max(1, int(math.ceil(t_final / period - 1e-9)))
+        times = period * np.arange(n + 1)
+        refs = self.controller.setpoints(times, z0=float(x0v[2]))
+        dist = np.zeros((n + 1, 6))
+        for i, t in enumerate(times):
+            if fx is not None:
+                dist[i, :3] = as_vector("force(t)", fx(float(t)), 3, "N")
+            if tx is not None:
+                dist[i, 3:] = as_vector("torque(t)", tx(float(t)), 3, "N m")
+        p = self.model.p0
+        c = self.controller.vector()
+        xa0 = np.concatenate([x0v, xi0v])
+        if self.backend == "cvodes":
+            xa, ctrl, bad, msg = self._run_cvodes(xa0, refs, dist, p, c, theta_limit)
+        else:
+            xa, ctrl, bad, msg = self._run_rollout(xa0, refs, dist, p, c, theta_limit)
+        m = len(xa)  # samples kept
+        if bad is None:
+            last = self.controller.function.call({"x": xa[-1, :N_STATES], "xi": xa[-1, N_STATES:],
+                                                  "r": refs[m - 1], "c": c})
+            row = np.concatenate([np.array(last[k]).ravel() for k in ("w", "v_cmd", "v_sat", "n_sat")])
+            ctrl = np.vstack([ctrl, row]) if len(ctrl) < m else ctrl
+        return self._result(times[:m], xa, ctrl[:m], refs[:m], dist[:m], bad, msg, theta_limit, meta)
+
+    # ----- the loops --------------------------------------------------------------------
+    @staticmethod
+    def _first_bad(xs: np.ndarray, ctrl: np.ndarray, theta_limit: float) -> int | None:
+        good = np.all(np.isfinite(xs), axis=1) & np.all(np.isfinite(ctrl), axis=1)
+        good &= np.abs(np.nan_to_num(xs[:, 7], nan=np.inf)) < theta_limit
+        idx = np.flatnonzero(~good)
+        return int(idx[0]) if len(idx) else None
+
+    def _run_rollout(self, xa0, refs, dist, p, c, theta_limit):
+        roll = self.functions["cl_rollout"]
+        n = len(refs) - 1
+        xs, cs = [xa0[None, :]], []
+        state = xa0
+        for start in range(0, n, self.chunk):
+            k = min(self.chunk, n - start)
+            r = refs[start:start + k]
+            d = dist[start:start + k]
+            if k < self.chunk:  # pad the last chunk; the padding is discarded
+                r = np.vstack([r, np.repeat(r[-1:], self.chunk - k, axis=0)])
+                d = np.vstack([d, np.repeat(d[-1:], self.chunk - k, axis=0)])
+            out = roll(state, r.T, d.T, p, c)
+            x_next = np.array(out[0]).T[:k]
+            ctrl = np.hstack([np.array(o).T[:k] for o in out[1:]])
+            # sample j+1 is good only if its state is finite and the command that led to it was.
+            bad = self._first_bad(x_next, ctrl, theta_limit)
+            if bad is not None:
+                xs.append(x_next[:bad])
+                cs.append(ctrl[:bad + 1] if bad + 1 <= k else ctrl)
+                xs_all, cs_all = np.vstack(xs), np.vstack(cs)
+                t_bad = (start + bad + 1) * self.controller.period
+                return xs_all, cs_all[:len(xs_all)], t_bad, self._why(x_next[bad], theta_limit)
+            xs.append(x_next)
+            cs.append(ctrl)
+            state = x_next[-1]
+        return np.vstack(xs), np.vstack(cs), None, ""
+
+    def _run_cvodes(self, xa0, refs, dist, p, c, theta_limit):
+        plant = self.functions["plant"]
+        pid = self.controller.function
+        n = len(refs) - 1
+        xs, cs = [xa0], []
+        xa = xa0
+        for k in range(n):
+            out = pid.call({"x": xa[:N_STATES], "xi": xa[N_STATES:], "r": refs[k], "c": c})
+            ctrl = np.concatenate([np.array(out[key]).ravel() for key in ("w", "v_cmd", "v_sat", "n_sat")])
+            t_bad = (k + 1) * self.controller.period
+            try:
+                xf = np.array(plant(x0=xa[:N_STATES], u=np.concatenate([ctrl[:N_INPUTS], dist[k]]), p=p)["xf"]).ravel()
+            except RuntimeError as exc:
+                cs.append(ctrl)
+                return np.array(xs), np.array(cs), t_bad, f"CVODES failed: {str(exc).splitlines()[0]}"
+            nxt = np.concatenate([xf, np.array(out["xi_next"]).ravel()])
+            cs.append(ctrl)
+            if self._first_bad(nxt[None, :], ctrl[None, :], theta_limit) is not None:
+                return np.array(xs), np.array(cs), t_bad, self._why(nxt, theta_limit)
+            xs.append(nxt)
+            xa = nxt
+        return np.array(xs), np.array(cs), None, ""
+
+    @staticmethod
+    def _why(xa: np.ndarray, theta_limit: float) -> str:
+        if not np.all(np.isfinite(xa)):
+            return "non-finite state"
+        return f"|theta| reached {math.degrees(theta_limit):.3g} deg (Euler-angle singularity at 90 deg)"
+
+    def _result(self, times, xa, ctrl, refs, dist, t_bad, msg, theta_limit, meta) -> SimResult:
+        signals: dict[str, np.ndarray] = {}
+        units: dict[str, str] = {}
+
+        def put(labels, unit_list, cols):
+            for j, (name, unit) in enumerate(zip(labels, unit_list)):
+                signals[name] = cols[:, j]
+                units[name] = unit
+
+        put(STATE_LABELS, STATE_UNITS, xa[:, :N_STATES])
+        put(INPUT_LABELS, INPUT_UNITS, ctrl[:, :4])
+        put(CONTROLLER_STATE_LABELS, ("rad s",) * 3 + ("m s",), xa[:, N_STATES:])
+        put(_CMD_LABELS, VIRTUAL_INPUT_UNITS, ctrl[:, 4:8])
+        put(VIRTUAL_INPUT_LABELS, VIRTUAL_INPUT_UNITS, ctrl[:, 8:12])
+        put(("n_sat",), ("-",), ctrl[:, 12:13])
+        put(SETPOINT_LABELS, ("rad",) * 3 + ("m",), refs)
+        put(DISTURBANCE_LABELS, _DIST_UNITS, dist)
+        ctl = self.controller
+        info = {"backend": self.backend, "antiwindup": ctl.antiwindup, "gains": list(ctl.gains),
+                "controller_period": ctl.period, "dt": self.dt, "plant": self.model.params.name,
+                "controller_params": ctl.params.name, "theta_limit": theta_limit,
+                "plant_params_toml": params_to_toml(self.model.params)}
+        info.update(meta or {})
+        return SimResult(times, signals, units, status="ok" if t_bad is None else "diverged",
+                         t_diverged=t_bad, message=msg, meta=info)
+
+
+def closed_loop(model: QuadModel, controller: PIDController, *, dt: float | None = None,
+                backend: str = "compiled", cache_dir: Any = None, chunk: int = 1000,
+                rtol: float = 1e-10, atol: float = 1e-10) -> ClosedLoop:
+    """Prepare (build, and for ``"compiled"`` compile or load from the cache) a closed loop.
+
+    Parameters
+    ----------
+    model : QuadModel
+        The plant.
+    controller : PIDController
+        The controller; its period must be a whole multiple of ``dt``.
+    dt : float, optional
+        RK4 step [s] (default: the controller period). Ignored by ``"cvodes"``.
+    backend : str
+        One of :data:`BACKENDS`.
+    cache_dir : path-like, optional
+        Cache of compiled code (default: ``$SYMQUAD_CACHE_DIR``, see :mod:`symquad.codegen`).
+    chunk : int
+        Controller periods per rollout call.
+    rtol, atol : float
+        CVODES tolerances.
+
+    Returns
+    -------
+    ClosedLoop
+
+    Raises
+    ------
+    ParameterError
+        On a bad argument.
+    CodegenError
+        If compiling fails.
+    """
+    if not isinstance(model, QuadModel):
+        raise ParameterError(f"model must be a QuadModel, got {type(model).__name__}")
+    if not isinstance(controller, PIDController):
+        raise ParameterError(f"controller must be a PIDController, got {type(controller).__name__}")
+    as_choice("backend", backend, BACKENDS)
+    period = controller.period
+    dt = period if dt is None else as_positive("dt", dt, "s")
+    n_sub = int(round(period / dt))
+    if n_sub < 1 or abs(n_sub * dt - period) > 1e-9 * period:
+        raise ParameterError(f"dt must divide the controller period {period!r} s into whole steps, got {dt!r} s")
+    if backend == "cvodes":
+        rtol = as_positive("rtol", rtol)
+        atol = as_positive("atol", atol)
+        x = ca.SX.sym("x", N_STATES)
+        u = ca.SX.sym("u", N_INPUTS + 6)
+        p = ca.SX.sym("p", N_PARAMS)
+        ode = _plant_rhs(x, u[:N_INPUTS], p, u[N_INPUTS:])
+        plant = ca.integrator("plant", "cvodes", {"x": x, "u": u, "p": p, "ode": ode}, 0.0, period,
+                              {"abstol": atol, "reltol": rtol, "max_num_steps": 100000})
+        return ClosedLoop(model, controller, period, 1, backend, {"plant": plant}, chunk)
+    fns = closed_loop_functions(controller.antiwindup, n_sub, chunk)
+    tag = controller.antiwindup.replace("-", "_")
+    fns = _load(fns, backend, f"closed_loop_{tag}_s{n_sub}_n{chunk}", cache_dir)
+    return ClosedLoop(model, controller, period / n_sub, n_sub, backend, fns, chunk)
+
+
+def simulate(model: QuadModel, controller: PIDController, x0: Any = None, t_final: float = 10.0, *,
+             dt: float | None = None, backend: str = "compiled", force: Any = None, torque: Any = None,
+             xi0: Any = None, theta_limit: float = DEFAULT_THETA_LIMIT, cache_dir: Any = None,
+             rtol: float = 1e-10, atol: float = 1e-10, meta: dict | None = None) -> SimResult:
+    """Simulate the plant under the sampled PID controller.
+
+    Parameters
+    ----------
+    model : QuadModel
+        The plant; for parameter mismatch bind it to other parameters than the
+        controller's (``model.with_params(...)``).
+    controller : PIDController
+        See :func:`symquad.controller.pid_controller`.
+    x0 : array_like (12,), optional
+        Initial state (m, m/s, rad, rad/s); default at rest at the origin.
+    t_final : float
+        Duration [s].
+    dt : float, optional
+        RK4 step [s], a whole fraction of the controller period (default: the period).
+    backend : str
+        ``"compiled"`` (default), ``"casadi"`` or ``"cvodes"``; see the module docstring.
+    force, torque : callable or 3 floats, optional
+        External inertial force [N] and body torque [N m], constant or functions of time.
+    xi0 : array_like (4,), optional
+        Initial integrator states.
+    theta_limit : float
+        ``|theta|`` [rad] at which the run is stopped as diverged.
+    cache_dir : path-like, optional
+        Cache for the compiled backend.
+    rtol, atol : float
+        CVODES tolerances.
+    meta : dict, optional
+        Extra entries for the result's metadata.
+
+    Returns
+    -------
+    SimResult
+
+    Raises
+    ------
+    ParameterError
+        On a bad argument.
+
+    Examples
+    --------
+    >>> from symquad import build_model, presets
+    >>> from symquad.controller import pid_controller
+    >>> m = build_model(presets.gibiansky())
+    >>> ctl = pid_controller(m.params)
+    >>> res = simulate(m, ctl, [0, 0, 10, 0, 0, 0, 0, 0, 0, 1, 0, 0], 5.0, backend="casadi")
+    >>> res.status, bool(abs(res["phi"][-1]) < 0.05)
+    ('ok', True)
+    """
+    loop = closed_loop(model, controller, dt=dt, backend=backend, cache_dir=cache_dir, rtol=rtol, atol=atol)
+    return loop.run(x0, t_final, force=force, torque=torque, xi0=xi0, theta_limit=theta_limit, meta=meta)
