@@ -14,6 +14,8 @@ Examples
 from importlib.metadata import PackageNotFoundError, version as _version
 
 from . import presets
+from .codegen import compile_functions, load_functions, model_functions
+from .standalone import export_standalone
 from .errors import CodegenError, ParameterError, SimulationError, SymquadError, TrimError
 from .model import INPUT_LABELS, STATE_LABELS, STATE_UNITS, QuadModel, build_model, dynamics
 from .trim import OperatingPoint, hover_trim, trim
@@ -50,6 +52,10 @@ except PackageNotFoundError:  # running from a source tree that was never instal
 __all__ = [
     "__version__",
     "presets",
+    "model_functions",
+    "compile_functions",
+    "load_functions",
+    "export_standalone",
     "SymquadError",
     "ParameterError",
     "TrimError",

@@ -113,8 +113,111 @@ def _add_linearize(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run_linearize)
 
 
+# ----- codegen -------------------------------------------------------------------------
+def _run_codegen(args: argparse.Namespace) -> int:
+    from . import codegen, standalone
+    from .model import build_model
+
+    params = params_from_args(args)
+    steps = args.rollout_steps or None
+    if args.out:
+        files = standalone.export_standalone(args.out, params, bake_params=args.bake_params,
+                                             rollout_steps=steps)
+        print(f"wrote {len(files)} files to {args.out} (build and run: make -C {args.out} run)")
+        for path in files:
+            print(f"  {path.name}")
+        return 0
+    fns = codegen.model_functions(build_model(params), n_steps=steps, bake_params=args.bake_params)
+    name = "quad_" + params.name if args.bake_params else "quad"
+    lib = codegen.compile_library(fns, name="".join(c if c.isalnum() else "_" for c in name),
+                                  cache_dir=args.cache_dir)
+    print(lib)
+    return 0
+
+
+def _add_codegen(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("codegen", help="export the generated C model, or compile it into the cache",
+                       description="With --out DIR: write the generated C model (.c/.h), a Makefile, "
+                                   "README.md and an example main.c into DIR (make -C DIR run). "
+                                   "Without --out: compile the model's Functions into the cache "
+                                   "($CC, else cc/gcc) and print the library path.")
+    add_params_arguments(p)
+    p.add_argument("--out", metavar="DIR", default=None, help="folder for the standalone C export")
+    p.add_argument("--bake-params", action="store_true",
+                   help="bake the parameters in as constants instead of a runtime input p")
+    p.add_argument("--rollout-steps", type=int, default=1000, metavar="N",
+                   help="steps of the generated rollout function (0 leaves it out; default 1000)")
+    p.add_argument("--cache-dir", default=None, metavar="DIR",
+                   help="cache folder when compiling (default $SYMQUAD_CACHE_DIR or ~/.cache/symquad)")
+    p.set_defaults(func=_run_codegen)
+
+
+# ----- simulate ------------------------------------------------------------------------
+def _run_simulate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .plots import plot_comparison, save_plots
+    from .scenarios import compare_pd_pid, make_scenario
+
+    kwargs = dict(seed=args.seed, gains=args.gains, antiwindup=args.antiwindup,
+                  controller_dt=args.controller_dt, t_final=args.t_final)
+    params = params_from_args(args)
+    out = Path(args.out)
+    res = make_scenario(args.scenario, params, **kwargs).run(backend=args.backend, dt=args.dt,
+                                                               cache_dir=args.cache_dir)
+    files = [res.save_csv(out / "trajectory.csv"), res.save_npz(out / "trajectory.npz")]
+    files += save_plots(res, out)
+    if args.compare:
+        both = compare_pd_pid(args.scenario, params, backend=args.backend, dt=args.dt,
+                              cache_dir=args.cache_dir, **kwargs)
+        fig = plot_comparison(both)
+        fig.savefig(out / "pd_vs_pid.png", dpi=100)
+        files.append(out / "pd_vs_pid.png")
+    if args.animate:
+        from .animation import animate
+
+        files.append(animate(res, out / "animation.gif", fps=args.fps))
+    state = "ok" if res.ok else f"DIVERGED at t = {res.t_diverged:.4g} s ({res.message})"
+    print(f"{args.scenario} (seed {args.seed}, {res.meta['description']}): {len(res)} samples, {state}")
+    print(f"final |phi|, |theta|, |psi| = "
+          + ", ".join(f"{abs(res[n][-1]):.3g}" for n in ("phi", "theta", "psi")) + " rad")
+    for f in files:
+        print(f"wrote {f}")
+    return 0 if res.ok else 1
+
+
+def _add_simulate(sub: argparse._SubParsersAction) -> None:
+    from .controller import ANTIWINDUP, PAPER_GAINS
+    from .scenarios import SCENARIOS
+    from .simulate import BACKENDS
+
+    p = sub.add_parser("simulate", help="nonlinear closed-loop simulation of a scenario with the paper's PID",
+                       description="Simulate a named scenario with the paper's PID and write trajectory.csv, "
+                                   "trajectory.npz, PNG plots and (with --animate) animation.gif into --out. "
+                                   "Exit status 1 if the run diverged.")
+    add_params_arguments(p)
+    p.add_argument("--scenario", choices=SCENARIOS, default="kick", help="scenario (default kick)")
+    p.add_argument("--seed", type=int, default=1, help="seed of the scenario's random draws (default 1)")
+    p.add_argument("--t-final", type=float, default=None, metavar="S", help="duration [s] (scenario default)")
+    p.add_argument("--dt", type=float, default=None, metavar="S",
+                   help="RK4 step [s], a whole fraction of the controller period (default: the period)")
+    p.add_argument("--controller-dt", type=float, default=0.005, metavar="S",
+                   help="controller period [s] (default 0.005, the paper's)")
+    p.add_argument("--gains", nargs=3, type=float, default=PAPER_GAINS, metavar=("KD", "KP", "KI"),
+                   help="PID gains (default the paper's 4 3 5.5)")
+    p.add_argument("--antiwindup", choices=ANTIWINDUP, default="reset", help="anti-windup (default reset)")
+    p.add_argument("--backend", choices=BACKENDS, default="compiled", help="integration backend")
+    p.add_argument("--out", metavar="DIR", required=True, help="output folder")
+    p.add_argument("--animate", action="store_true", help="also write animation.gif")
+    p.add_argument("--fps", type=float, default=15.0, help="frames per second of the animation")
+    p.add_argument("--compare", action="store_true", help="also run the PD (Ki = 0) and write pd_vs_pid.png")
+    p.add_argument("--cache-dir", default=None, metavar="DIR",
+                   help="cache of compiled code (default $SYMQUAD_CACHE_DIR or ~/.cache/symquad)")
+    p.set_defaults(func=_run_simulate)
+
+
 #: Functions that add one subcommand each; a subcommand sets ``func`` to its runner.
-_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_info, _add_linearize]
+_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_info, _add_linearize, _add_codegen, _add_simulate]
 
 
 def build_parser() -> argparse.ArgumentParser:

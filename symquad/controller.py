@@ -232,6 +232,9 @@ class PIDController:
             finite altitude).
         """
         t = np.atleast_1d(np.asarray(times, dtype=float))
+        if not callable(self.setpoint) and not callable(self.altitude):
+            alt = z0 if self.altitude is None else self.altitude
+            return np.tile(np.array([*self.setpoint, as_float("z0", alt, "m")]), (len(t), 1))
         out = np.empty((len(t), 4))
         for i, ti in enumerate(t):
             att = self.setpoint(ti) if callable(self.setpoint) else self.setpoint

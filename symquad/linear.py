@@ -108,7 +108,7 @@ def jacobians(model: QuadModel, x: Any, u: Any, p: Any = None) -> tuple[np.ndarr
                       [ca.jacobian(model.xdot, model.x), ca.jacobian(model.xdot, model.u)],
                       ["x", "u", "p"], ["A", "B"])
     A, B = jac(xv, uv, pv)
-    return np.array(A), np.array(B)
+    return np.array(A) + 0.0, np.array(B) + 0.0
 
 
 def linearize(model: QuadModel, op: OperatingPoint, outputs: str | None = None,
@@ -178,7 +178,7 @@ def linearize(model: QuadModel, op: OperatingPoint, outputs: str | None = None,
                       [ca.jacobian(xdot, model.x), ca.jacobian(xdot, u_sym),
                        ca.jacobian(y, model.x), ca.jacobian(y, u_sym)],
                       ["x", "u", "p"], ["A", "B", "C", "D"])
-    A, B, C, D = (np.array(M) for M in lin(op.x, u0, model.p0))
+    A, B, C, D = (np.array(M) + 0.0 for M in lin(op.x, u0, model.p0))  # + 0.0 turns -0.0 into 0.0
     sys = control.ss(A, B, C, D, states=list(STATE_LABELS), inputs=list(INPUT_SETS[in_set]),
                      outputs=list(OUTPUT_SETS[out_set]), name=f"{model.name}_{op.kind}_{in_set}")
     _attach(sys, op, u0, op.x[idx], in_set, out_set)

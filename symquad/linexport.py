@@ -13,7 +13,8 @@ JSON layout (all matrices as lists of rows)::
      "input_set": "rotors", "output_set": "full", "operating_point": {...},
      "params": {...}, "version": "0.1.0", "format": "symquad-linear-1"}
 
-Files are written atomically (a temporary file in the same folder, then renamed).
+Files are written atomically (a temporary file in the same folder, then renamed), with
+missing parent folders created.
 """
 
 from __future__ import annotations
@@ -21,7 +22,6 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
-import os
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +29,7 @@ import control
 import numpy as np
 
 from ._checks import as_choice
+from ._io import atomic_write
 from .errors import ParameterError
 from .params import QuadParams, RotorLayout
 from .trim import OperatingPoint
@@ -239,6 +240,8 @@ def linear_to_text(sys: control.StateSpace) -> str:
 def _format(path: Path, fmt: str | None, allowed: tuple[str, ...]) -> str:
     if fmt is None:
         fmt = _SUFFIXES.get(path.suffix.lower().lstrip("."), "")
+        if fmt and fmt not in allowed:
+            raise ParameterError(f"format must be one of {', '.join(allowed)} here; {str(path)!r} is {fmt}")
         if fmt not in allowed:
             raise ParameterError(f"cannot tell the format of {str(path)!r} from its suffix; "
                                  f"use one of {', '.join(k for k, v in _SUFFIXES.items() if v in allowed)} "
@@ -247,13 +250,10 @@ def _format(path: Path, fmt: str | None, allowed: tuple[str, ...]) -> str:
 
 
 def _write_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
+        atomic_write(path, data)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise ParameterError(f"cannot write {str(path)!r}: {exc.strerror}") from None
+        raise ParameterError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
 
 
 def _npz_bytes(d: dict[str, Any]) -> bytes:
@@ -296,7 +296,7 @@ def save_linear(sys: control.StateSpace, path: str | Path, format: str | None = 
     ----------
     sys : control.StateSpace
     path : str or Path
-        Output file; its folder must exist.
+        Output file; missing parent folders are created.
     format : {"json", "npz", "mat", "text"}, optional
         By default taken from the suffix of ``path`` (``.txt`` for text).
 

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from ._io import atomic_write
 from .errors import ParameterError
 
 __all__ = [
@@ -580,9 +581,5 @@ def load_params(path: str | Path) -> QuadParams:
 
 def save_params(params: QuadParams, path: str | Path) -> Path:
     """Write a parameter set to a TOML file, atomically; returns the path."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(params_to_toml(params), encoding="utf-8")
-    tmp.replace(path)
-    return path
+    return atomic_write(path, params_to_toml(params))
 

@@ -12,16 +12,17 @@ digits, so a file read back is equal to what was written.
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ._io import atomic_write
 from .errors import ParameterError
 from .model import INPUT_LABELS, STATE_LABELS
 
@@ -30,19 +31,6 @@ __all__ = ["SimResult", "load_result", "STATUSES"]
 #: Values of :attr:`SimResult.status`.
 STATUSES: tuple[str, ...] = ("ok", "diverged")
 _CSV_TAG = "# symquad SimResult "
-
-
-def _atomic_write(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 @dataclass(eq=False)
@@ -172,12 +160,9 @@ class SimResult:
                   "__header__": np.array(json.dumps(self._header()))}
         arrays.update({f"s_{i}": self.signals[n] for i, n in enumerate(self.names)})
 
-        def write(tmp: str) -> None:
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, **arrays)
-
-        _atomic_write(path, write)
-        return path
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **arrays)
+        return atomic_write(path, buf.getvalue())
 
     def save_csv(self, path: str | os.PathLike) -> Path:
         """Write the result to a CSV file (atomically); returns the path.
@@ -189,14 +174,11 @@ class SimResult:
         data = np.column_stack([self.time] + [self.signals[n] for n in self.names])
         header = ",".join(["time [s]"] + [f"{n} [{self.units[n]}]" for n in self.names])
 
-        def write(tmp: str) -> None:
-            with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
-                fh.write(_CSV_TAG + json.dumps(self._header()) + "\n")
-                fh.write(header + "\n")
-                np.savetxt(fh, data, delimiter=",", fmt="%.17g")
-
-        _atomic_write(path, write)
-        return path
+        buf = io.StringIO()
+        buf.write(_CSV_TAG + json.dumps(self._header()) + "\n")
+        buf.write(header + "\n")
+        np.savetxt(buf, data, delimiter=",", fmt="%.17g")
+        return atomic_write(path, buf.getvalue())
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write ``.npz`` or ``.csv`` according to the file name."""

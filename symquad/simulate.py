@@ -109,7 +109,9 @@ def closed_loop_functions(antiwindup: str, n_substeps: int = 1, chunk: int = 100
     outs = ca.cse(outs) if hasattr(ca, "cse") else outs
     names_out = ["xa_next", "w", "v_cmd", "v_sat", "n_sat"]
     step = ca.Function("cl_step", [xa, r, d, p, c], outs, ["xa", "r", "d", "p", "c"], names_out)
-    rollout = step.mapaccum("cl_rollout", chunk)
+    acc = step.mapaccum(chunk)  # CasADi names (and nests) a long mapaccum itself: wrap it
+    ins = [ca.MX.sym(n, *acc.size_in(i)) for i, n in enumerate(acc.name_in())]
+    rollout = ca.Function("cl_rollout", ins, acc(*ins), acc.name_in(), names_out)
     return {"cl_step": step, "cl_rollout": rollout}
 
 
@@ -235,32 +237,41 @@ class ClosedLoop:
         return int(idx[0]) if len(idx) else None
 
     def _run_rollout(self, xa0, refs, dist, p, c, theta_limit):
+        # Zero-copy evaluation: CasADi's dense matrices are column-major, so an (n, k)
+        # C-ordered numpy block is the (k, n) CasADi matrix of n columns.
         roll = self.functions["cl_rollout"]
-        n = len(refs) - 1
-        xs, cs = [xa0[None, :]], []
-        state = xa0
-        for start in range(0, n, self.chunk):
-            k = min(self.chunk, n - start)
-            r = refs[start:start + k]
-            d = dist[start:start + k]
-            if k < self.chunk:  # pad the last chunk; the padding is discarded
-                r = np.vstack([r, np.repeat(r[-1:], self.chunk - k, axis=0)])
-                d = np.vstack([d, np.repeat(d[-1:], self.chunk - k, axis=0)])
-            out = roll(state, r.T, d.T, p, c)
-            x_next = np.array(out[0]).T[:k]
-            ctrl = np.hstack([np.array(o).T[:k] for o in out[1:]])
-            # sample j+1 is good only if its state is finite and the command that led to it was.
+        n, chunk = len(refs) - 1, self.chunk
+        n_pad = -(-n // chunk) * chunk
+        refs_p = np.ascontiguousarray(np.vstack([refs[:n], np.repeat(refs[n - 1:n], n_pad - n, axis=0)]))
+        dist_p = np.ascontiguousarray(np.vstack([dist[:n], np.repeat(dist[n - 1:n], n_pad - n, axis=0)]))
+        p_rep = np.ascontiguousarray(np.tile(p, (chunk, 1)))
+        c_rep = np.ascontiguousarray(np.tile(c, (chunk, 1)))
+        outs = [np.empty((n_pad, roll.size1_out(i))) for i in range(roll.n_out())]
+        state = np.ascontiguousarray(xa0, dtype=float)
+        buf, evaluate = roll.buffer()
+        buf.set_arg(3, memoryview(p_rep))
+        buf.set_arg(4, memoryview(c_rep))
+        for start in range(0, n, chunk):
+            sl = slice(start, start + chunk)
+            buf.set_arg(0, memoryview(state))
+            buf.set_arg(1, memoryview(refs_p[sl]))
+            buf.set_arg(2, memoryview(dist_p[sl]))
+            for i, o in enumerate(outs):
+                buf.set_res(i, memoryview(o[sl]))
+            evaluate()
+            k = min(chunk, n - start)
+            x_next = outs[0][start:start + k]
+            ctrl = np.hstack([o[start:start + k] for o in outs[1:]])
+            # sample start+j+1 is good if its state and the command that led to it are finite.
             bad = self._first_bad(x_next, ctrl, theta_limit)
             if bad is not None:
-                xs.append(x_next[:bad])
-                cs.append(ctrl[:bad + 1] if bad + 1 <= k else ctrl)
-                xs_all, cs_all = np.vstack(xs), np.vstack(cs)
+                xs = np.vstack([xa0[None, :], outs[0][:start + bad]])
+                cs = np.hstack([o[:start + bad + 1] for o in outs[1:]])
                 t_bad = (start + bad + 1) * self.controller.period
-                return xs_all, cs_all[:len(xs_all)], t_bad, self._why(x_next[bad], theta_limit)
-            xs.append(x_next)
-            cs.append(ctrl)
-            state = x_next[-1]
-        return np.vstack(xs), np.vstack(cs), None, ""
+                return xs, cs, t_bad, self._why(x_next[bad], theta_limit)
+            state = outs[0][start + k - 1].copy()
+        xs = np.vstack([xa0[None, :], outs[0][:n]])
+        return xs, np.hstack([o[:n] for o in outs[1:]]), None, ""
 
     def _run_cvodes(self, xa0, refs, dist, p, c, theta_limit):
         plant = self.functions["plant"]

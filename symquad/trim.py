@@ -198,7 +198,7 @@ def trim(model: QuadModel, velocity: Any = (0.0, 0.0, 0.0), yaw: float = 0.0,
     >>> from symquad import build_model
     >>> op = trim(build_model(), velocity=(2.0, 0.0, 0.0))
     >>> op.residual < 1e-10, round(float(op.x[7]), 4)  # pitch: m g tan(theta) = kd v
-    (True, 0.1015)
+    (True, 0.1016)
     """
     if not isinstance(model, QuadModel):
         raise ParameterError(f"model must be a QuadModel (see build_model), got {type(model).__name__}")

@@ -1,0 +1,307 @@
+"""Benchmark: generated C vs CasADi's virtual machine vs numpy vs a hand-written C loop.
+
+Measures, in one run, the cost of one state-derivative evaluation and of a rollout
+(default 10 s at 1 ms = 10,000 RK4 steps) of the default preset for:
+
+* the compiled library (``symquad.codegen.compile_functions``), called as a
+  ``casadi.Function`` with ``DM`` arguments, with numpy arguments (conversion included),
+  and its ``rollout`` symbol called directly through ctypes (no conversions);
+* CasADi's in-process virtual machine (the same Functions, not compiled);
+* a plain numpy implementation with a Python RK4 loop;
+* the yardstick: a small hand-written C model + RK4 loop, compiled with the same
+  compiler and flags in this run and called through ctypes. It lives only here.
+
+Writes ``bench_codegen.md`` (median of the repeats, ratios, targets) into ``--out``.
+
+    python analyses/bench_codegen.py --out reports/
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from symquad import build_model, presets
+from symquad.codegen import (DEFAULT_FLAGS, LINK_FLAGS, compile_functions, compile_library, model_functions,
+                             resolve_compiler)
+
+HAND_C = r"""
+#include <math.h>
+/* p: mass gravity Ixx Iyy Izz k b kd kv_over_kt r1x r1y r1z ... r4z s1..s4 */
+static void forces(const double *u, const double *p, double *c) {
+  int j;
+  c[0] = c[1] = c[2] = c[3] = 0.0;
+  for (j = 0; j < 4; ++j) {
+    double w2 = u[j] * u[j], t = p[5] * w2;
+    const double *r = p + 9 + 3 * j;
+    c[0] += t; c[1] += r[1] * t; c[2] -= r[0] * t; c[3] += p[21 + j] * p[6] * w2;
+  }
+}
+static void deriv(const double *x, const double *c, const double *p, double *xd) {
+  double m = p[0], g = p[1], Ixx = p[2], Iyy = p[3], Izz = p[4], kd = p[7];
+  double sf = sin(x[6]), cf = cos(x[6]), st = sin(x[7]), ct = cos(x[7]);
+  double ss = sin(x[8]), cs = cos(x[8]), T = c[0], wx = x[9], wy = x[10], wz = x[11];
+  double tt = st / ct;
+  xd[0] = x[3]; xd[1] = x[4]; xd[2] = x[5];
+  xd[3] = ((cf * st * cs + sf * ss) * T - kd * x[3]) / m;
+  xd[4] = ((cf * st * ss - sf * cs) * T - kd * x[4]) / m;
+  xd[5] = -g + (cf * ct * T - kd * x[5]) / m;
+  xd[6] = wx + sf * tt * wy + cf * tt * wz;
+  xd[7] = cf * wy - sf * wz;
+  xd[8] = (sf * wy + cf * wz) / ct;
+  xd[9] = (c[1] - (Izz - Iyy) * wy * wz) / Ixx;
+  xd[10] = (c[2] - (Ixx - Izz) * wz * wx) / Iyy;
+  xd[11] = (c[3] - (Iyy - Ixx) * wx * wy) / Izz;
+}
+void hand_f(const double *x, const double *u, const double *p, double *xd) {
+  double c[4]; forces(u, p, c); deriv(x, c, p, xd);
+}
+/* U: n x 4 row-major (== 4 x n column-major), X: n x 12 row-major */
+void hand_rollout(const double *x0, const double *U, const double *p, double dt, int n, double *X) {
+  double x[12], k1[12], k2[12], k3[12], k4[12], z[12], c[4];
+  int i, j;
+  for (j = 0; j < 12; ++j) x[j] = x0[j];
+  for (i = 0; i < n; ++i) {
+    forces(U + 4 * i, p, c);
+    deriv(x, c, p, k1);
+    for (j = 0; j < 12; ++j) z[j] = x[j] + 0.5 * dt * k1[j];
+    deriv(z, c, p, k2);
+    for (j = 0; j < 12; ++j) z[j] = x[j] + 0.5 * dt * k2[j];
+    deriv(z, c, p, k3);
+    for (j = 0; j < 12; ++j) z[j] = x[j] + dt * k3[j];
+    deriv(z, c, p, k4);
+    for (j = 0; j < 12; ++j) {
+      x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
+      X[12 * i + j] = x[j];
+    }
+  }
+}
+"""
+
+_D = ctypes.POINTER(ctypes.c_double)
+
+
+def numpy_f(x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The model's state derivative in plain numpy (one state)."""
+    m, g, ixx, iyy, izz, k, b, kd = p[:8]
+    arms = p[9:21].reshape(4, 3)
+    spins = p[21:25]
+    t = k * u * u
+    thrust = t.sum()
+    torque = np.array([arms[:, 1] @ t, -(arms[:, 0] @ t), b * (spins @ (u * u))])
+    sf, cf, st, ct = np.sin(x[6]), np.cos(x[6]), np.sin(x[7]), np.cos(x[7])
+    ss, cs = np.sin(x[8]), np.cos(x[8])
+    v, w = x[3:6], x[9:12]
+    zb = np.array([cf * st * cs + sf * ss, cf * st * ss - sf * cs, cf * ct])
+    acc = (zb * thrust - kd * v) / m
+    acc[2] -= g
+    tt = st / ct
+    rates = np.array([w[0] + sf * tt * w[1] + cf * tt * w[2], cf * w[1] - sf * w[2], (sf * w[1] + cf * w[2]) / ct])
+    inertia = np.array([ixx, iyy, izz])
+    wdot = (torque - np.cross(w, inertia * w)) / inertia
+    return np.concatenate([v, acc, rates, wdot])
+
+
+def numpy_rollout(x0, U, p, dt):
+    """RK4 rollout with :func:`numpy_f`; ``U`` is 4 x n, returns 12 x n."""
+    x = np.array(x0, dtype=float)
+    out = np.empty((12, U.shape[1]))
+    for i in range(U.shape[1]):
+        u = U[:, i]
+        k1 = numpy_f(x, u, p)
+        k2 = numpy_f(x + dt / 2 * k1, u, p)
+        k3 = numpy_f(x + dt / 2 * k2, u, p)
+        k4 = numpy_f(x + dt * k3, u, p)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        out[:, i] = x
+    return out
+
+
+def _median_time(fn, repeats: int, number: int = 1) -> float:
+    """Median over ``repeats`` of the mean time of ``number`` calls [s] (after one warm-up)."""
+    fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(number):
+            fn()
+        times.append((time.perf_counter() - t0) / number)
+    return statistics.median(times)
+
+
+def _build_hand(folder: Path) -> ctypes.CDLL:
+    src = folder / "hand.c"
+    src.write_text(HAND_C)
+    lib = folder / "hand.so"
+    cmd = [*resolve_compiler(), *DEFAULT_FLAGS, "-o", str(lib), str(src), *LINK_FLAGS]
+    subprocess.run(cmd, check=True, capture_output=True)
+    dll = ctypes.CDLL(str(lib))
+    dll.hand_f.argtypes = [_D, _D, _D, _D]
+    dll.hand_rollout.argtypes = [_D, _D, _D, ctypes.c_double, ctypes.c_int, _D]
+    return dll
+
+
+class _RawCall:
+    """Calls a CasADi-generated symbol through ctypes with preallocated work arrays."""
+
+    def __init__(self, lib_path: str, name: str, args, outs):
+        dll = ctypes.CDLL(lib_path)
+        self._fn = getattr(dll, name)
+        work = getattr(dll, name + "_work")
+        sizes = [ctypes.c_longlong() for _ in range(4)]
+        work(*[ctypes.byref(s) for s in sizes])
+        n_arg, n_res, n_iw, n_w = (max(1, s.value) for s in sizes)
+        self._keep = (args, outs)
+        self._arg = (ctypes.c_void_p * n_arg)(*[a.ctypes.data for a in args])
+        self._res = (ctypes.c_void_p * n_res)(*[o.ctypes.data for o in outs])
+        self._iw = (ctypes.c_longlong * n_iw)()
+        self._w = (ctypes.c_double * n_w)()
+
+    def __call__(self) -> None:
+        if self._fn(self._arg, self._res, self._iw, self._w, 0):
+            raise RuntimeError("generated function failed")
+
+
+def run(duration: float, dt: float, repeats: int, cache_dir: str | None, work: Path) -> dict:
+    model = build_model(presets.get(presets.DEFAULT))
+    p0 = model.p0
+    n = int(round(duration / dt))
+    rng = np.random.default_rng(0)
+    x0 = np.zeros(12)
+    x0[2] = 10.0
+    x0[9:12] = (0.2, -0.1, 0.05)
+    U = model.params.hover_speed * (1 + 0.01 * rng.standard_normal((4, n)))
+    U = np.asfortranarray(U)
+    xs = x0 + 0.1 * rng.standard_normal(12)
+    us = U[:, 0].copy()
+
+    fns = model_functions(model, n_steps=n)
+    vm = {fn.name(): fn for fn in fns}
+    t0 = time.perf_counter()
+    comp = compile_functions(fns, name="bench_quad", cache_dir=cache_dir)
+    build_s = time.perf_counter() - t0
+    lib_path = compile_library(fns, name="bench_quad", cache_dir=cache_dir)  # cache hit: the same .so
+
+    hand = _build_hand(work)
+    xd_c = np.zeros(12)
+    X_hand = np.zeros((n, 12))
+    Uc = np.ascontiguousarray(U.T)
+    ptr = lambda a: a.ctypes.data_as(_D)  # noqa: E731
+    f_ptrs = (ptr(xs), ptr(us), ptr(p0), ptr(xd_c))
+    roll_ptrs = (ptr(x0), ptr(Uc), ptr(p0), ctypes.c_double(dt), ctypes.c_int(n), ptr(X_hand))
+
+    xsd, usd, pd, dtd = ca.DM(xs), ca.DM(us), ca.DM(p0), ca.DM(dt)
+    x0d, Ud = ca.DM(x0), ca.DM(U)
+    dt_arr = np.array([dt])
+    X_raw = np.zeros((12, n), order="F")
+    raw_roll = _RawCall(str(lib_path), "rollout", [x0, U, p0, dt_arr], [X_raw])
+    xd_raw = np.zeros(12)
+    raw_f = _RawCall(str(lib_path), "f", [xs, us, p0], [xd_raw])
+
+    f_number = 2000
+    rows = {}
+    rows["compiled (casadi.external, DM in/out)"] = (
+        _median_time(lambda: comp["f"](xsd, usd, pd), repeats, f_number),
+        _median_time(lambda: comp["rollout"](x0d, Ud, pd, dtd), repeats))
+    rows["compiled (casadi.external, numpy in/out)"] = (
+        _median_time(lambda: np.asarray(comp["f"](xs, us, p0)), repeats, f_number),
+        _median_time(lambda: np.asarray(comp["rollout"](x0, U, p0, dt)), repeats))
+    rows["compiled (same .so via ctypes, no conversions)"] = (
+        _median_time(raw_f, repeats, f_number), _median_time(raw_roll, repeats))
+    rows["CasADi VM (in-process, DM in/out)"] = (
+        _median_time(lambda: vm["f"](xsd, usd, pd), repeats, f_number),
+        _median_time(lambda: vm["rollout"](x0d, Ud, pd, dtd), repeats))
+    np_repeats = max(1, min(repeats, 3))
+    rows["numpy (Python RK4 loop)"] = (
+        _median_time(lambda: numpy_f(xs, us, p0), repeats, f_number),
+        _median_time(lambda: numpy_rollout(x0, U, p0, dt), np_repeats))
+    rows["hand-written C (ctypes, yardstick)"] = (
+        _median_time(lambda: hand.hand_f(*f_ptrs), repeats, f_number),
+        _median_time(lambda: hand.hand_rollout(*roll_ptrs), repeats))
+
+    # Agreement of the final states (the yardstick computes the same model).
+    finals = {
+        "compiled": np.asarray(comp["rollout"](x0, U, p0, dt))[:, -1],
+        "vm": np.asarray(vm["rollout"](x0, U, p0, dt))[:, -1],
+        "numpy": numpy_rollout(x0, U, p0, dt)[:, -1],
+        "hand C": X_hand[-1],
+    }
+    ref = finals["compiled"]
+    diffs = {k: float(np.max(np.abs(v - ref) / np.maximum(1.0, np.abs(ref)))) for k, v in finals.items()}
+    return {"rows": rows, "n": n, "dt": dt, "repeats": repeats, "build_s": build_s, "diffs": diffs,
+            "compiler": " ".join(resolve_compiler()), "flags": " ".join(DEFAULT_FLAGS + LINK_FLAGS)}
+
+
+def format_report(res: dict, argv_text: str) -> str:
+    rows = res["rows"]
+    hand_roll = rows["hand-written C (ctypes, yardstick)"][1]
+    vm_roll = rows["CasADi VM (in-process, DM in/out)"][1]
+    lines = [
+        "# Benchmark: generated C dynamics",
+        "",
+        f"Regenerate: `python analyses/bench_codegen.py {argv_text}`".rstrip(),
+        "",
+        f"Machine: {platform.machine()}, {platform.processor() or platform.platform()}, Python "
+        f"{platform.python_version()}, casadi {ca.__version__}; compiler `{res['compiler']}` "
+        f"`{res['flags']}`. Rollout: {res['n']} RK4 steps of {res['dt']:g} s (gibiansky preset). "
+        f"Median of {res['repeats']} repeats (numpy rollout: {max(1, min(res['repeats'], 3))}); "
+        "f: mean of 2000 calls per repeat. First build of the library (generate + compile, "
+        f"or cache hit): {res['build_s']:.2f} s.",
+        "",
+        "| implementation | one f evaluation [us] | rollout [ms] | rollout / hand C | VM / this |",
+        "| --- | ---: | ---: | ---: | ---: |",
+    ]
+    for name, (tf, tr) in rows.items():
+        lines.append(f"| {name} | {tf * 1e6:.2f} | {tr * 1e3:.3f} | {tr / hand_roll:.2f} | {vm_roll / tr:.1f} |")
+    comp_dm = rows["compiled (casadi.external, DM in/out)"][1]
+    comp_raw = rows["compiled (same .so via ctypes, no conversions)"][1]
+    ok1 = comp_dm <= 1.2 * hand_roll
+    ok2 = vm_roll >= 10 * comp_dm
+    lines += [
+        "",
+        "Targets (compiled rollout as a casadi.Function with DM arguments):",
+        f"- within 1.2x of hand-written C: {comp_dm / hand_roll:.2f}x -> {'met' if ok1 else 'MISSED'} "
+        f"(the generated kernel alone, via ctypes: {comp_raw / hand_roll:.2f}x)",
+        f"- at least 10x faster than the VM: {vm_roll / comp_dm:.1f}x -> {'met' if ok2 else 'MISSED'} "
+        f"(kernel alone: {vm_roll / comp_raw:.1f}x)",
+        "",
+        "Final-state agreement with the compiled rollout (max relative difference): "
+        + ", ".join(f"{k} {v:.1e}" for k, v in res["diffs"].items()) + ".",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark and write ``bench_codegen.md`` into ``--out``; returns 0."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="reports", help="output folder (default reports/)")
+    parser.add_argument("--duration", type=float, default=10.0, help="rollout length [s] (default 10)")
+    parser.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s] (default 0.001)")
+    parser.add_argument("--repeats", type=int, default=15, help="repeats per measurement (default 15)")
+    parser.add_argument("--cache-dir", default=None, help="codegen cache folder (default: a temporary one)")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="symquad_bench_") as tmp:
+        cache = args.cache_dir or str(Path(tmp) / "cache")
+        res = run(args.duration, args.dt, args.repeats, cache, Path(tmp))
+    argv_text = " ".join(sys.argv[1:] if argv is None else argv)
+    text = format_report(res, argv_text)
+    (out / "bench_codegen.md").write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,184 @@
+"""The hover analysis of one quadcopter: trim, linear model, structure and PID loop margins.
+
+:func:`analyze_hover` gathers, for one parameter set, what a control engineer checks before
+flying: the hover trim, the exact linear model and its eigenvalues, controllability and
+observability, the decoupled channels, and for each attitude axis the paper's PID loop closed
+around that channel (margins, closed-loop poles, the sampled loop at the controller period).
+The report (:mod:`symquad.report`) renders the result; it computes nothing itself.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import control
+import numpy as np
+
+from ._checks import as_positive
+from .errors import ParameterError
+from .linear import RankReport, channels, controllability, eigenvalues, linearize, observability
+from .loops import LoopAnalysis, PIDGains, analyze_loop, paper_gains, sampled_margins
+from .model import QuadModel
+from .trim import OperatingPoint, hover_trim
+
+__all__ = ["HoverAnalysis", "analyze_hover", "ReportData", "collect_report", "AXES"]
+
+#: Attitude axes: name, channel key, inertia attribute of QuadParams.
+AXES: tuple[tuple[str, str, str], ...] = (("roll", "roll", "Ixx"), ("pitch", "pitch", "Iyy"), ("yaw", "yaw", "Izz"))
+
+
+@dataclass(frozen=True, eq=False)
+class HoverAnalysis:
+    """Everything :func:`analyze_hover` found.
+
+    Attributes
+    ----------
+    model : QuadModel
+    op : OperatingPoint
+        The hover trim.
+    linear : control.StateSpace
+        Full-state model in the rotor speeds.
+    eigenvalues : numpy.ndarray
+        Open-loop eigenvalues of ``linear`` [1/s].
+    controllability : RankReport
+        Of ``linear``.
+    observability_attitude : RankReport
+        With only the attitude measured.
+    channels : dict of str to control.TransferFunction
+        See :func:`symquad.linear.channels`.
+    gains : PIDGains
+    period : float
+        Controller period [s] of the sampled loops.
+    loops : dict of str to LoopAnalysis
+        ``roll``, ``pitch``, ``yaw``: the PID closed around each channel.
+    sampled : dict of str to (float, float)
+        Gain margin and phase margin [deg] of each loop sampled at ``period``.
+    """
+
+    model: QuadModel
+    op: OperatingPoint
+    linear: control.StateSpace
+    eigenvalues: np.ndarray
+    controllability: RankReport
+    observability_attitude: RankReport
+    channels: dict
+    gains: PIDGains
+    period: float
+    loops: dict = field(default_factory=dict)
+    sampled: dict = field(default_factory=dict)
+
+
+def analyze_hover(model: QuadModel, gains: PIDGains | None = None, period: float = 0.005,
+                  position=(0.0, 0.0, 10.0)) -> HoverAnalysis:
+    """Trim, linearise and analyse the attitude loops of a quadcopter at hover.
+
+    Parameters
+    ----------
+    model : QuadModel
+    gains : PIDGains, optional
+        Attitude PID gains; the paper's (Kd 4, Kp 3, Ki 5.5) by default.
+    period : float
+        Controller period [s] for the sampled-loop margins (the paper's 5 ms by default).
+    position : sequence of 3 floats
+        Hover position [m].
+
+    Returns
+    -------
+    HoverAnalysis
+
+    Raises
+    ------
+    ParameterError
+        On bad arguments. :class:`~symquad.errors.TrimError` if the quadcopter cannot hover.
+
+    Examples
+    --------
+    >>> from symquad import build_model
+    >>> h = analyze_hover(build_model())
+    >>> round(h.loops["roll"].gain_margin, 3), h.controllability.rank
+    (0.458, 12)
+    """
+    if not isinstance(model, QuadModel):
+        raise ParameterError(f"model must be a QuadModel, got {type(model).__name__}")
+    gains = paper_gains() if gains is None else gains
+    if not isinstance(gains, PIDGains):
+        raise ParameterError(f"gains must be PIDGains, got {type(gains).__name__}")
+    period = as_positive("period", period, "s")
+    op = hover_trim(model, position=position)
+    lin = linearize(model, op)
+    ch = channels(model, op)
+    loops: dict[str, LoopAnalysis] = {}
+    sampled: dict[str, tuple[float, float]] = {}
+    for axis, key, inertia_name in AXES:
+        inertia = getattr(model.params, inertia_name)
+        loops[axis] = analyze_loop(ch[key], gains, inertia=inertia, axis=axis)
+        sampled[axis] = sampled_margins(ch[key], gains, inertia, period)
+    return HoverAnalysis(model=model, op=op, linear=lin, eigenvalues=eigenvalues(lin),
+                         controllability=controllability(lin),
+                         observability_attitude=observability(linearize(model, op, outputs="attitude")),
+                         channels=ch, gains=gains, period=period, loops=loops, sampled=sampled)
+
+
+@dataclass(frozen=True, eq=False)
+class ReportData:
+    """Everything the full report shows, computed by :func:`collect_report`.
+
+    Attributes
+    ----------
+    hover : HoverAnalysis
+    kick : SimResult
+        The paper's scenario: level hover at 10 m, random body rates up to 300 deg/s.
+    pd_pid : dict of str to SimResult
+        The gust scenario with the paper's PD (``Ki = 0``) and its PID.
+    antiwindup : dict of str to SimResult
+        A saturating kick (low ``w_max``) with each anti-windup strategy.
+    seed : int
+    backend : str
+    """
+
+    hover: HoverAnalysis
+    kick: "SimResult"
+    pd_pid: dict
+    antiwindup: dict
+    seed: int
+    backend: str
+
+
+def collect_report(params=None, *, seed: int = 1, backend: str = "auto", cache_dir=None,
+                   period: float = 0.005) -> ReportData:
+    """Run every analysis of the full report for one parameter set.
+
+    Parameters
+    ----------
+    params : QuadParams, optional
+        The default preset if omitted.
+    seed : int
+        Seed of the random scenarios.
+    backend : str
+        Simulation backend: ``"auto"`` (compiled C, falling back to CasADi with a warning),
+        ``"compiled"``, ``"casadi"``.
+    cache_dir : path-like, optional
+        Where compiled libraries are cached (see :func:`symquad.codegen.resolve_cache_dir`).
+    period : float
+        Controller period [s].
+
+    Returns
+    -------
+    ReportData
+    """
+    from . import presets
+    from .model import build_model
+    from .scenarios import compare_pd_pid, run_scenario
+
+    params = presets.get(presets.DEFAULT) if params is None else params
+    gains = paper_gains()
+    g = (gains.kd, gains.kp, gains.ki)
+    hover = analyze_hover(build_model(params), gains=gains, period=period)
+    common = dict(seed=seed, backend=backend, cache_dir=cache_dir, gains=g, controller_dt=period)
+    kick = run_scenario("kick", params, **common)
+    pd_pid = compare_pd_pid("gust", params, **common)
+    # Saturation: a rotor limit only 20 % above hover and a hard kick.
+    low = params.replace(w_max=1.2 * params.hover_speed, name=f"{params.name}-low-w_max")
+    aw = {name: run_scenario("kick", low, antiwindup=name, kick=600.0, **common)
+          for name in ("none", "reset", "clamp", "back-calculation")}
+    return ReportData(hover=hover, kick=kick, pd_pid=pd_pid, antiwindup=aw, seed=seed, backend=backend)

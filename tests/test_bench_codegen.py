@@ -1,0 +1,42 @@
+"""Runs analyses/bench_codegen.py with tiny sizes into tmp_path (no timing assertions)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _load():
+    spec = importlib.util.spec_from_file_location("bench_codegen", ROOT / "analyses" / "bench_codegen.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_benchmark_writes_its_table(tmp_path, capsys):
+    bench = _load()
+    assert bench.main(["--out", str(tmp_path), "--duration", "0.02", "--repeats", "2",
+                       "--cache-dir", str(tmp_path / "cache")]) == 0
+    text = (tmp_path / "bench_codegen.md").read_text()
+    for row in ("compiled (casadi.external, DM in/out)", "CasADi VM", "numpy", "hand-written C"):
+        assert row in text
+    assert "Targets" in text and "rollout / hand C" in text
+    # The hand C yardstick and the numpy model compute the same model as the generated code.
+    agree = [float(v) for v in __import__("re").findall(r"(?:vm|numpy|hand C) ([0-9.e+-]+)", text)]
+    assert len(agree) == 3 and max(agree) < 1e-12
+
+
+def test_numpy_model_matches_symquad():
+    bench = _load()
+    from symquad import build_model
+
+    model = build_model()
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        x = rng.uniform(-1, 1, 12)
+        u = rng.uniform(300, 900, 4)
+        np.testing.assert_allclose(bench.numpy_f(x, u, model.p0), model.rhs(x, u), rtol=1e-12, atol=1e-12)
