@@ -275,6 +275,13 @@ def format_report(res: dict, argv_text: str) -> str:
         f"- at least 10x faster than the VM: {vm_roll / comp_dm:.1f}x -> {'met' if ok2 else 'MISSED'} "
         f"(kernel alone: {vm_roll / comp_raw:.1f}x)",
         "",
+        f"Reading: the hand-written C loop itself is {vm_roll / hand_roll:.1f}x faster than the VM, so "
+        "a 10x margin over the VM would need the generated code to beat the yardstick. The compiled "
+        "rollout's extra cost over the hand loop is CasADi's mapaccum "
+        "plumbing (p and dt repeated per step, copies between its nested levels) and, through "
+        "casadi.external, the allocation of the 12 x N output. With numpy arguments CasADi's "
+        "numpy/DM conversion dominates.",
+        "",
         "Final-state agreement with the compiled rollout (max relative difference): "
         + ", ".join(f"{k} {v:.1e}" for k, v in res["diffs"].items()) + ".",
         "",

@@ -19,6 +19,10 @@ from .standalone import export_standalone
 from .errors import CodegenError, ParameterError, SimulationError, SymquadError, TrimError
 from .model import INPUT_LABELS, STATE_LABELS, STATE_UNITS, QuadModel, build_model, dynamics
 from .trim import OperatingPoint, hover_trim, trim
+from .controller import ANTIWINDUP, PAPER_GAINS, PIDController, pid_controller
+from .results import SimResult, load_result
+from .simulate import ClosedLoop, closed_loop, simulate
+from .scenarios import SCENARIOS, Scenario, compare_pd_pid, make_scenario, pd_offset, run_scenario
 from .linear import (
     RankReport,
     channels,
@@ -78,6 +82,21 @@ __all__ = [
     "STATE_LABELS",
     "STATE_UNITS",
     "INPUT_LABELS",
+    "ANTIWINDUP",
+    "PAPER_GAINS",
+    "PIDController",
+    "pid_controller",
+    "SimResult",
+    "load_result",
+    "ClosedLoop",
+    "closed_loop",
+    "simulate",
+    "SCENARIOS",
+    "Scenario",
+    "make_scenario",
+    "run_scenario",
+    "compare_pd_pid",
+    "pd_offset",
     "OperatingPoint",
     "hover_trim",
     "trim",

@@ -12,7 +12,6 @@ import math
 import os
 import shutil
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from matplotlib import animation as mpl_animation

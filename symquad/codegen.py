@@ -8,7 +8,9 @@ caller picks a backend by name (:func:`load_functions`).
 
 * :func:`model_functions` - the Functions to generate: ``f``, ``jac_x_f``, ``jac_u_f``,
   ``step`` (RK4) and, with ``n_steps``, ``rollout``. Any other list of Functions (e.g. a
-  closed-loop step) is compiled the same way.
+  closed-loop step) is compiled the same way; a :class:`~symquad.fastloop.LoopFunction`
+  (``rollout`` is one) is generated as a driver loop around its step instead of CasADi's
+  ``mapaccum`` code (same signature, less copying).
 * :func:`compile_functions` - one C file (and header) for all of them, compiled once per
   distinct source, compiler and flags; a second call loads the cached library.
 * :func:`load_functions` - backend ``"compiled"``, ``"casadi"`` or ``"auto"`` (compiled,
@@ -19,34 +21,24 @@ Cache folder: the ``cache_dir`` argument, else ``$SYMQUAD_CACHE_DIR``, else
 argument, else ``$CC``, else ``cc``, else ``gcc``; flags ``-O3 -fPIC -shared`` and ``-lm``.
 Builds are written to a temporary file and renamed into place under a file lock, so
 concurrent builds of one model all end with one valid library; a library whose recorded
-SHA-256 does not match, or that fails to load, is rebuilt.
+SHA-256 does not match, or that fails to load, is rebuilt (:mod:`symquad._cbuild`). For
+the fastest loop from Python (numpy in and out, no DM) see :func:`symquad.fastloop.compile_loop`.
 """
 
 from __future__ import annotations
 
-import contextlib
-import hashlib
-import os
-import re
-import shlex
-import shutil
-import subprocess
-import sys
-import tempfile
 import warnings
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Sequence
+from typing import Any, Iterable, Sequence
 
 import casadi as ca
 
+from ._cbuild import (CACHE_ENV, COMPILE_TIMEOUT, DEFAULT_FLAGS, IDENT, LINK_FLAGS, build_library,
+                      casadi_source, check_name, last_line, resolve_cache_dir, resolve_compiler)
 from ._checks import as_choice
 from .errors import CodegenError, ParameterError
+from .fastloop import LoopFunction, loop_function
 from .integrate import rk4_function
-
-try:  # POSIX file locks; without them the atomic rename alone keeps the cache valid
-    import fcntl
-except ImportError:  # pragma: no cover - Windows
-    fcntl = None  # type: ignore[assignment]
 
 __all__ = [
     "model_functions",
@@ -65,17 +57,7 @@ __all__ = [
 
 #: Backend names accepted by :func:`load_functions`.
 BACKENDS: tuple[str, ...] = ("auto", "compiled", "casadi")
-#: Compiler flags used unless the caller gives others.
-DEFAULT_FLAGS: tuple[str, ...] = ("-O3", "-fPIC", "-shared")
-#: Libraries linked after the source file.
-LINK_FLAGS: tuple[str, ...] = ("-lm",)
-#: Environment variable that overrides the cache folder.
-CACHE_ENV = "SYMQUAD_CACHE_DIR"
-#: Seconds a single compiler run may take.
-COMPILE_TIMEOUT = 600.0
-
-_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-_LIB_SUFFIX = {"darwin": ".dylib", "win32": ".dll"}.get(sys.platform, ".so")
+_IDENT = IDENT
 
 
 class CompileFallbackWarning(RuntimeWarning):
@@ -92,7 +74,8 @@ def model_functions(model: Any, *, n_steps: int | None = None, bake_params: bool
     model : QuadModel
         From :func:`symquad.build_model`.
     n_steps : int, optional
-        If given, also return ``rollout``: ``n_steps`` RK4 steps (``mapaccum`` of ``step``).
+        If given, also return ``rollout``: ``n_steps`` RK4 steps, a
+        :class:`~symquad.fastloop.LoopFunction` of ``step`` (in process: its ``mapaccum``).
     bake_params : bool
         If true, the model's numeric parameters are constants and no Function has a ``p``
         input; otherwise ``p`` (25, order :data:`~symquad.params.PARAM_LABELS`) is a
@@ -133,40 +116,38 @@ def model_functions(model: Any, *, n_steps: int | None = None, bake_params: bool
         if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 1:
             raise ParameterError(f"n_steps must be a positive integer, got {n_steps!r}")
     x, u, p, xdot = model.x, model.u, model.p, model.xdot
-    nx, nu, n_p = x.numel(), u.numel(), p.numel()
     if bake_params:
         xdot = ca.substitute(xdot, p, ca.DM(model.p0))
         ins, names = [x, u], ["x", "u"]
     else:
         ins, names = [x, u, p], ["x", "u", "p"]
-    f = ca.Function(prefix + "f", ins, [xdot], names, ["xdot"])
-    jac_x = ca.Function(prefix + "jac_x_f", ins, [ca.densify(ca.jacobian(xdot, x))], names, ["df_dx"])
-    jac_u = ca.Function(prefix + "jac_u_f", ins, [ca.densify(ca.jacobian(xdot, u))], names, ["df_du"])
+    f = _cse_function(prefix + "f", ins, [xdot], names, ["xdot"])
+    jac_x = _cse_function(prefix + "jac_x_f", ins, [ca.densify(ca.jacobian(xdot, x))], names, ["df_dx"])
+    jac_u = _cse_function(prefix + "jac_u_f", ins, [ca.densify(ca.jacobian(xdot, u))], names, ["df_du"])
 
     # The RK4 step always comes from integrate.rk4_function (on the runtime-p model).
     f_p = ca.Function("f", [x, u, p], [model.xdot], ["x", "u", "p"], ["xdot"])
     step_p = rk4_function(f_p, name=prefix + "step")
     dt = ca.SX.sym("dt")
     if bake_params:
-        step = ca.Function(prefix + "step", [x, u, dt], [step_p(x, u, ca.DM(model.p0), dt)],
-                           ["x", "u", "dt"], ["x_next"])
+        step = _cse_function(prefix + "step", [x, u, dt], [step_p(x, u, ca.DM(model.p0), dt)],
+                             ["x", "u", "dt"], ["x_next"])
     else:
-        step = step_p
+        sym = step_p.sx_in()
+        step = _cse_function(prefix + "step", sym, step_p.call(sym), step_p.name_in(), step_p.name_out())
     out = [f, jac_x, jac_u, step]
-    if n_steps is not None:
-        acc = step.mapaccum(prefix + "rollout_acc", n_steps)
-        x0 = ca.MX.sym("x0", nx)
-        us = ca.MX.sym("u", nu, n_steps)
-        dts = ca.MX.sym("dt")
-        if bake_params:
-            traj = acc(x0, us, ca.repmat(dts, 1, n_steps))
-            out.append(ca.Function(prefix + "rollout", [x0, us, dts], [traj], ["x0", "u", "dt"], ["x"]))
-        else:
-            ps = ca.MX.sym("p", n_p)
-            traj = acc(x0, us, ca.repmat(ps, 1, n_steps), ca.repmat(dts, 1, n_steps))
-            out.append(ca.Function(prefix + "rollout", [x0, us, ps, dts], [traj],
-                                   ["x0", "u", "p", "dt"], ["x"]))
+    if n_steps is not None:  # compiled as the generated driver loop (symquad.fastloop)
+        names_in = ["x0", "u", "dt"] if bake_params else ["x0", "u", "p", "dt"]
+        per_step = [True] + [False] * (len(names_in) - 2)  # u per step; p, dt held
+        out.append(loop_function(step, n_steps, name=prefix + "rollout", per_step=per_step,
+                                 names_in=names_in, names_out=["x"]))
     return out
+
+
+def _cse_function(name, ins, outs, names_in, names_out) -> ca.Function:
+    """An SX Function with common subexpressions merged (each of the RK4 stages recomputes
+    the rotor forces otherwise); the same operations on the same values, so the same result."""
+    return ca.Function(name, ins, ca.cse(outs), names_in, names_out)
 
 
 # ----- generation -----------------------------------------------------------------------
@@ -187,12 +168,6 @@ def _check_functions(functions: Iterable[ca.Function]) -> list[ca.Function]:
             raise ParameterError(f"Function names must be unique, {fn.name()!r} appears twice")
         seen.add(fn.name())
     return fns
-
-
-def _check_name(name: Any) -> str:
-    if not isinstance(name, str) or not _IDENT.match(name):
-        raise ParameterError(f"name must be a C identifier (letters, digits, _), got {name!r}")
-    return name
 
 
 def generate_source(functions: Sequence[ca.Function], name: str) -> tuple[str, str]:
@@ -226,85 +201,28 @@ def generate_source(functions: Sequence[ca.Function], name: str) -> tuple[str, s
     True
     """
     fns = _check_functions(functions)
-    name = _check_name(name)
-    with tempfile.TemporaryDirectory(prefix="symquad_gen_") as tmp:
-        try:
-            gen = ca.CodeGenerator(name + ".c", {"with_header": True})
-            for fn in fns:
-                gen.add(fn)
-            gen.generate(tmp + os.sep)
-        except RuntimeError as exc:
-            raise CodegenError(f"CasADi could not generate C for {name!r}: {_last_line(str(exc))}") from None
-        c_text = Path(tmp, name + ".c").read_text()
-        h_text = Path(tmp, name + ".h").read_text()
-    return c_text, h_text
+    name = check_name(name)
+    plain = [fn for fn in fns if not isinstance(fn, LoopFunction)]
+    by_name = {fn.name(): fn for fn in plain}
+    extra: list[ca.Function] = []
+    loop_c, loop_h = [], []
+    for fn in fns:
+        if isinstance(fn, LoopFunction):  # the generated driver loop, not CasADi's mapaccum
+            same = by_name.get(fn.step.name())
+            reuse = fn.step.name() if same is not None and hash(same) == hash(fn.step) else None
+            steps, c_text, h_text = fn.c_sources(reuse)
+            extra += steps
+            loop_c.append(c_text)
+            loop_h.append(h_text)
+    _check_functions(plain + extra)  # a step copy must not clash with a given name
+    c_text, h_text = casadi_source(plain + extra, name)
+    return c_text + "".join(loop_c), h_text + "".join(loop_h)
 
 
-# ----- configuration ---------------------------------------------------------------------
-def resolve_cache_dir(cache_dir: str | os.PathLike | None = None) -> Path:
-    """The cache folder: the argument, else ``$SYMQUAD_CACHE_DIR``, else the user's cache.
-
-    The user's cache is ``$XDG_CACHE_HOME/symquad``, else ``~/.cache/symquad``. The folder
-    is not created here.
-
-    Examples
-    --------
-    >>> resolve_cache_dir("/tmp/x").as_posix()
-    '/tmp/x'
-    """
-    if cache_dir is not None:
-        if not isinstance(cache_dir, (str, os.PathLike)) or not os.fspath(cache_dir):
-            raise ParameterError(f"cache_dir must be a folder path, got {cache_dir!r}")
-        return Path(cache_dir).expanduser()
-    env = os.environ.get(CACHE_ENV)
-    if env:
-        return Path(env).expanduser()
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
-    return base / "symquad"
-
-
-def resolve_compiler(compiler: str | Sequence[str] | None = None) -> list[str]:
-    """The compiler command: the argument, else ``$CC``, else ``cc``, else ``gcc``.
-
-    A string is split like a shell command line (``"gcc -m64"``). The program is looked up
-    on ``PATH``; its full path is returned as the first element.
-
-    Raises
-    ------
-    CodegenError
-        If the program is not found (a ``$CC`` that names a missing program is an error,
-        not a reason to try ``cc``).
-    """
-    source = "compiler argument"
-    if compiler is None and os.environ.get("CC"):
-        compiler, source = os.environ["CC"], "$CC"
-    if compiler is None:
-        for candidate in ("cc", "gcc"):
-            found = shutil.which(candidate)
-            if found:
-                return [found]
-        raise CodegenError("no C compiler found: set $CC or install cc/gcc")
-    if isinstance(compiler, str):
-        argv = shlex.split(compiler)
-    else:
-        argv = [str(a) for a in compiler]
-    if not argv:
-        raise ParameterError(f"compiler must name a program, got {compiler!r}")
-    found = shutil.which(argv[0])
-    if not found:
-        raise CodegenError(f"C compiler {argv[0]!r} (from {source}) not found")
-    return [found] + argv[1:]
-
-
-def _flags(flags: Sequence[str] | None) -> list[str]:
-    if flags is None:
-        return list(DEFAULT_FLAGS)
-    if isinstance(flags, str):
-        return shlex.split(flags)
-    if not all(isinstance(f, str) for f in flags):
-        raise ParameterError(f"flags must be strings, got {flags!r}")
-    return list(flags)
+def _build(functions, *, name, cache_dir, compiler, flags, force) -> tuple[Path, bool]:
+    """Return (library path, whether the compiler ran)."""
+    c_text, h_text = generate_source(functions, name)
+    return build_library(name, c_text, h_text, cache_dir=cache_dir, compiler=compiler, flags=flags, force=force)
 
 
 # ----- compile and cache -----------------------------------------------------------------
@@ -341,94 +259,6 @@ def compile_library(functions: Sequence[ca.Function], *, name: str, cache_dir=No
     """
     path, _ = _build(functions, name=name, cache_dir=cache_dir, compiler=compiler, flags=flags, force=False)
     return path
-
-
-def _build(functions, *, name, cache_dir, compiler, flags, force) -> tuple[Path, bool]:
-    """Return (library path, whether the compiler ran)."""
-    fns = _check_functions(functions)
-    name = _check_name(name)
-    flag_list = _flags(flags)
-    c_text, h_text = generate_source(fns, name)
-    argv = resolve_compiler(compiler)
-    key = hashlib.sha256("\0".join([c_text, h_text, *argv, "|", *flag_list, "|", *LINK_FLAGS])
-                         .encode()).hexdigest()[:20]
-    folder = resolve_cache_dir(cache_dir)
-    stem = f"{name}_{key}"
-    lib = folder / (stem + _LIB_SUFFIX)
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with _locked(folder / (stem + ".lock")):
-            if not force and _is_valid(lib):
-                return lib, False
-            _compile(folder, stem, c_text, h_text, argv, flag_list, lib)
-    except OSError as exc:
-        raise CodegenError(f"cannot use the cache folder {str(folder)!r}: {exc}") from None
-    return lib, True
-
-
-@contextlib.contextmanager
-def _locked(lock_path: Path) -> Iterator[None]:
-    with open(lock_path, "a+") as handle:
-        if fcntl is not None:
-            fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            if fcntl is not None:
-                fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
-
-
-def _digest_path(lib: Path) -> Path:
-    return lib.with_name(lib.name + ".sha256")
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def _is_valid(lib: Path) -> bool:
-    """A library is valid when it exists and matches the SHA-256 recorded at build time."""
-    try:
-        return lib.is_file() and _digest_path(lib).read_text().strip() == _sha256(lib)
-    except OSError:
-        return False
-
-
-def _write_atomic(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as out:
-            out.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
-def _compile(folder: Path, stem: str, c_text: str, h_text: str, argv: list[str],
-             flag_list: list[str], lib: Path) -> None:
-    tmp = Path(tempfile.mkdtemp(dir=folder, prefix=f".{stem}.", suffix=".build"))
-    try:
-        name = stem.rsplit("_", 1)[0]
-        c_file = tmp / (name + ".c")
-        c_file.write_text(c_text)
-        (tmp / (name + ".h")).write_text(h_text)
-        out = tmp / ("lib" + _LIB_SUFFIX)
-        cmd = [*argv, *flag_list, "-o", str(out), str(c_file), *LINK_FLAGS]
-        try:
-            proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True, timeout=COMPILE_TIMEOUT)
-        except (OSError, subprocess.SubprocessError) as exc:
-            raise CodegenError(f"running the C compiler {argv[0]!r} failed: {exc}") from None
-        if proc.returncode != 0 or not out.is_file():
-            msg = " | ".join(line for line in (proc.stderr or proc.stdout).strip().splitlines()[-5:])
-            raise CodegenError(f"C compiler {argv[0]!r} failed (exit {proc.returncode}): {msg or 'no output'}")
-        digest = _sha256(out)
-        _write_atomic(folder / (stem + ".c"), c_text.encode())
-        os.replace(out, lib)  # atomic: a concurrent reader sees the old or the new file
-        _write_atomic(_digest_path(lib), digest.encode())
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def compile_functions(functions: Sequence[ca.Function], *, name: str, cache_dir=None,
@@ -486,18 +316,13 @@ def _load(fns: list[ca.Function], lib: Path) -> dict[str, ca.Function]:
         try:
             ext = ca.external(fn.name(), str(lib))
         except RuntimeError as exc:
-            raise CodegenError(f"cannot load {fn.name()!r} from {str(lib)!r}: {_last_line(str(exc))}") from None
+            raise CodegenError(f"cannot load {fn.name()!r} from {str(lib)!r}: {last_line(str(exc))}") from None
         if ext.name_in() != fn.name_in() or ext.name_out() != fn.name_out() or any(
                 ext.size_in(i) != fn.size_in(i) for i in range(fn.n_in())) or any(
                 ext.size_out(i) != fn.size_out(i) for i in range(fn.n_out())):
             raise CodegenError(f"{str(lib)!r} holds a {fn.name()!r} with another signature")
         out[fn.name()] = ext
     return out
-
-
-def _last_line(text: str) -> str:
-    lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip()]
-    return lines[-1] if lines else text
 
 
 # ----- backends -----------------------------------------------------------------------

@@ -59,7 +59,8 @@ def euler_rate_matrix_inv(phi, theta):
     ``[phi', theta', psi'] = W^-1 @ w_body``, the third row of the paper's eq. (23).
     """
     cf, sf = ca.cos(phi), ca.sin(phi)
-    ct, tt = ca.cos(theta), ca.tan(theta)
+    ct, st = ca.cos(theta), ca.sin(theta)
+    tt = st / ct  # tan(theta) from sin and cos, which the rotation matrix computes anyway
     return ca.vertcat(ca.horzcat(1, sf * tt, cf * tt), ca.horzcat(0, cf, -sf),
                       ca.horzcat(0, sf / ct, cf / ct))
 

@@ -16,6 +16,7 @@ import io
 import json
 import math
 import os
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -227,10 +228,12 @@ def load_result(path: str | os.PathLike) -> SimResult:
         elif path.suffix == ".csv":
             with open(path, encoding="utf-8") as fh:
                 first = fh.readline()
+                if not first.startswith(_CSV_TAG):
+                    raise ValueError("missing the '# symquad SimResult' line")
                 cols = fh.readline().rstrip("\n").split(",")
-                data = np.loadtxt(fh, delimiter=",", ndmin=2)
-            if not first.startswith(_CSV_TAG):
-                raise ValueError("missing the '# symquad SimResult' line")
+                with warnings.catch_warnings():  # a result with no samples is valid
+                    warnings.simplefilter("ignore", UserWarning)
+                    data = np.loadtxt(fh, delimiter=",", ndmin=2)
             header = json.loads(first[len(_CSV_TAG):])
             parsed = [c.rsplit(" [", 1) for c in cols]
             names = [p[0] for p in parsed[1:]]

@@ -123,7 +123,7 @@ def make_scenario(name: str, params: QuadParams | None = None, *, seed: int = 0,
     Examples
     --------
     >>> s = make_scenario("kick", seed=1)
-    >>> s.x0[2], bool(abs(s.x0[9:]).max() <= np.radians(300))
+    >>> float(s.x0[2]), bool(abs(s.x0[9:]).max() <= np.radians(300))
     (10.0, True)
     """
     as_choice("scenario", name, SCENARIOS)

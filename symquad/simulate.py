@@ -35,7 +35,7 @@ from typing import Any, Callable
 import casadi as ca
 import numpy as np
 
-from ._checks import as_choice, as_float, as_positive, as_vector
+from ._checks import as_choice, as_positive, as_vector
 from .controller import (CONTROLLER_STATE_LABELS, N_C, N_XI, SETPOINT_LABELS, PIDController,
                          control_law)
 from .allocation import VIRTUAL_INPUT_LABELS, VIRTUAL_INPUT_UNITS
@@ -82,7 +82,7 @@ def closed_loop_functions(antiwindup: str, n_substeps: int = 1, chunk: int = 100
     Returns
     -------
     dict
-        ``cl_step(xa, r, d, p, c) -> (xa_next, w, v_cmd, v_sat, n_sat)`` and
+        ``cl_step(xa, r, d, p, c) -> (xa_next, w, v_cmd)`` and
         ``cl_rollout`` (its ``mapaccum`` over ``chunk`` periods: ``r`` and ``d`` have one
         column per period, the outputs one column per period).
 
@@ -105,9 +105,10 @@ def closed_loop_functions(antiwindup: str, n_substeps: int = 1, chunk: int = 100
     law = control_law(x, xi, r, c, antiwindup)
     w = law["w"]
     x_next = rk4(lambda z: _plant_rhs(z, w, p, d), x, c[3], n_substeps)
-    outs = [ca.vertcat(x_next, law["xi_next"]), w, law["v_cmd"], law["v_sat"], law["n_sat"]]
-    outs = ca.cse(outs) if hasattr(ca, "cse") else outs
-    names_out = ["xa_next", "w", "v_cmd", "v_sat", "n_sat"]
+    # What the rotors deliver and how many saturate follow from w and v_cmd: computed in
+    # numpy after the run (see ClosedLoop._result), which keeps the kernel lean.
+    outs = ca.cse([ca.vertcat(x_next, law["xi_next"]), w, law["v_cmd"]])
+    names_out = ["xa_next", "w", "v_cmd"]
     step = ca.Function("cl_step", [xa, r, d, p, c], outs, ["xa", "r", "d", "p", "c"], names_out)
     acc = step.mapaccum(chunk)  # CasADi names (and nests) a long mapaccum itself: wrap it
     ins = [ca.MX.sym(n, *acc.size_in(i)) for i, n in enumerate(acc.name_in())]
@@ -224,7 +225,7 @@ class ClosedLoop:
         if bad is None:
             last = self.controller.function.call({"x": xa[-1, :N_STATES], "xi": xa[-1, N_STATES:],
                                                   "r": refs[m - 1], "c": c})
-            row = np.concatenate([np.array(last[k]).ravel() for k in ("w", "v_cmd", "v_sat", "n_sat")])
+            row = np.concatenate([np.array(last[k]).ravel() for k in ("w", "v_cmd")])
             ctrl = np.vstack([ctrl, row]) if len(ctrl) < m else ctrl
         return self._result(times[:m], xa, ctrl[:m], refs[:m], dist[:m], bad, msg, theta_limit, meta)
 
@@ -281,7 +282,7 @@ class ClosedLoop:
         xa = xa0
         for k in range(n):
             out = pid.call({"x": xa[:N_STATES], "xi": xa[N_STATES:], "r": refs[k], "c": c})
-            ctrl = np.concatenate([np.array(out[key]).ravel() for key in ("w", "v_cmd", "v_sat", "n_sat")])
+            ctrl = np.concatenate([np.array(out[key]).ravel() for key in ("w", "v_cmd")])
             t_bad = (k + 1) * self.controller.period
             try:
                 xf = np.array(plant(x0=xa[:N_STATES], u=np.concatenate([ctrl[:N_INPUTS], dist[k]]), p=p)["xf"]).ravel()
@@ -315,8 +316,13 @@ class ClosedLoop:
         put(INPUT_LABELS, INPUT_UNITS, ctrl[:, :4])
         put(CONTROLLER_STATE_LABELS, ("rad s",) * 3 + ("m s",), xa[:, N_STATES:])
         put(_CMD_LABELS, VIRTUAL_INPUT_UNITS, ctrl[:, 4:8])
-        put(VIRTUAL_INPUT_LABELS, VIRTUAL_INPUT_UNITS, ctrl[:, 8:12])
-        put(("n_sat",), ("-",), ctrl[:, 12:13])
+        c = self.controller.vector()
+        mix = c[17:33].reshape(4, 4, order="F")
+        alloc = c[33:49].reshape(4, 4, order="F")
+        gamma_cmd = ctrl[:, 4:8] @ mix.T
+        gmax = c[16] ** 2
+        put(VIRTUAL_INPUT_LABELS, VIRTUAL_INPUT_UNITS, (ctrl[:, :4] ** 2) @ alloc.T)
+        put(("n_sat",), ("-",), np.sum((gamma_cmd < 0) | (gamma_cmd > gmax), axis=1, keepdims=True).astype(float))
         put(SETPOINT_LABELS, ("rad",) * 3 + ("m",), refs)
         put(DISTURBANCE_LABELS, _DIST_UNITS, dist)
         ctl = self.controller
@@ -331,7 +337,7 @@ class ClosedLoop:
 
 def closed_loop(model: QuadModel, controller: PIDController, *, dt: float | None = None,
                 backend: str = "compiled", cache_dir: Any = None, chunk: int = 1000,
-                rtol: float = 1e-10, atol: float = 1e-10) -> ClosedLoop:
+                rtol: float = 1e-12, atol: float = 1e-12) -> ClosedLoop:
     """Prepare (build, and for ``"compiled"`` compile or load from the cache) a closed loop.
 
     Parameters
@@ -391,7 +397,7 @@ def closed_loop(model: QuadModel, controller: PIDController, *, dt: float | None
 def simulate(model: QuadModel, controller: PIDController, x0: Any = None, t_final: float = 10.0, *,
              dt: float | None = None, backend: str = "compiled", force: Any = None, torque: Any = None,
              xi0: Any = None, theta_limit: float = DEFAULT_THETA_LIMIT, cache_dir: Any = None,
-             rtol: float = 1e-10, atol: float = 1e-10, meta: dict | None = None) -> SimResult:
+             rtol: float = 1e-12, atol: float = 1e-12, meta: dict | None = None) -> SimResult:
     """Simulate the plant under the sampled PID controller.
 
     Parameters

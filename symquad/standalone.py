@@ -20,7 +20,8 @@ import numpy as np
 
 from . import presets
 from ._checks import as_positive, as_vector
-from .codegen import _write_atomic, generate_source, model_functions
+from ._cbuild import write_atomic as _write_atomic
+from .codegen import generate_source, model_functions
 from .errors import CodegenError, ParameterError
 from .model import INPUT_LABELS, INPUT_UNITS, N_STATES, STATE_LABELS, STATE_UNITS, build_model
 from .params import PARAM_LABELS, QuadParams

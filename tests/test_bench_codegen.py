@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import re
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +27,7 @@ def test_benchmark_writes_its_table(tmp_path, capsys):
         assert row in text
     assert "Targets" in text and "rollout / hand C" in text
     # The hand C yardstick and the numpy model compute the same model as the generated code.
-    agree = [float(v) for v in __import__("re").findall(r"(?:vm|numpy|hand C) ([0-9.e+-]+)", text)]
+    agree = [float(v) for v in re.findall(r"(?:vm|numpy|hand C) ([0-9.]+e[+-][0-9]+)", text)]
     assert len(agree) == 3 and max(agree) < 1e-12
 
 

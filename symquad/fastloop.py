@@ -1,0 +1,520 @@
+"""Generated driver loops: N calls of a generated step Function in C, without ``mapaccum``.
+
+CasADi's ``mapaccum`` repeats every input per step and copies between its nested levels;
+called through ``casadi.external`` it also allocates and converts its outputs. Here a
+model-independent C template (:data:`LOOP_TEMPLATE`, part of the package, never model
+code) is filled in for one step Function and compiled with CasADi's C for that step into
+one cached library. The driver calls the step through its documented API (``_work`` for
+the work sizes, ``_incref``/``_checkout``), its state input pointing at the state the
+previous step wrote, each other input either constant or advanced by one column per step,
+and each output written straight into the caller's buffer. Two ways to use it:
+
+* :func:`compile_loop` -> :class:`CompiledLoop`, called through ``ctypes`` with numpy
+  arrays (no DM conversion): ``loop(x0, *args, n=None)`` has the semantics of
+  ``step.mapaccum(n)(x0, *args)``, each non-state input given per step (``rows x cols*n``)
+  or once (``rows x cols``, held constant).
+* :func:`loop_function` -> :class:`LoopFunction`, a ``casadi.Function`` of fixed ``n``
+  (in-process it *is* the ``mapaccum``) that :func:`symquad.codegen.compile_functions`
+  generates as this driver with CasADi's calling convention, so ``casadi.external``
+  loads it like any generated Function.
+
+The step's first input and first output are the carried state (same shape), as
+``mapaccum`` requires; all inputs and outputs must be dense.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from pathlib import Path
+from string import Template
+from typing import Any, Sequence
+
+import casadi as ca
+import numpy as np
+
+from ._cbuild import build_library, casadi_source, check_name
+from .errors import CodegenError, ParameterError
+
+__all__ = ["compile_loop", "CompiledLoop", "loop_function", "LoopFunction", "LOOP_TEMPLATE"]
+
+#: The C template of the driver (``string.Template``; ``$p`` prefixes its symbols, ``$step`` is
+#: the generated step, ``$nin``/``$nout`` its input/output counts, ``$numel_in``/``$numel_out``
+#: the entries per step of each input/output).
+LOOP_TEMPLATE = r"""
+/* ---- symquad driver loop $p: n calls of $step (symquad.fastloop template) ---- */
+static const casadi_int ${p}_numel_in[$nin] = {$numel_in};
+static const casadi_int ${p}_numel_out[$nout] = {$numel_out};
+
+/* Step k reads input i (1 <= i < $nin) from in[i] + (per_step[i] ? k * numel_in[i] : 0), its
+   state from x0 (k = 0) or what step k-1 wrote, and writes output j to out[j] + k * numel_out[j]
+   (out[j] == 0: not wanted; out[0] == 0: the state goes to the 2-state scratch). in[i] == 0 is
+   CasADi's all-zero input. sarg/sres/iw/w are $step's work arrays (sizes from ${step}_work). */
+static int ${p}_run(const casadi_real* x0, const casadi_real* const* in, const int* per_step,
+                    long long n, casadi_real* const* out, const casadi_real** sarg,
+                    casadi_real** sres, casadi_int* iw, casadi_real* w, casadi_real* scratch, int mem) {
+  long long k;
+  casadi_int i;
+  const casadi_real* x = x0;
+  casadi_real* xn;
+  for (k = 0; k < n; ++k) {
+    xn = out[0] ? out[0] + k * ${p}_numel_out[0] : scratch + (k & 1) * ${p}_numel_out[0];
+    sarg[0] = x;
+    for (i = 1; i < $nin; ++i)
+      sarg[i] = in[i] ? in[i] + (per_step[i] ? k * ${p}_numel_in[i] : 0) : 0;
+    sres[0] = xn;
+    for (i = 1; i < $nout; ++i) sres[i] = out[i] ? out[i] + k * ${p}_numel_out[i] : 0;
+    if ($step(sarg, sres, iw, w, mem)) return 1;
+    x = xn;
+  }
+  return 0;
+}
+"""
+
+#: The ctypes entry point of :func:`compile_loop` (appended to :data:`LOOP_TEMPLATE`).
+DRIVER_TEMPLATE = r"""
+#include <stdlib.h>
+/* Returns 0 on success, 1 if $step failed, 2 if out of memory, 3 if no memory object. */
+CASADI_SYMBOL_EXPORT int ${p}_loop(const casadi_real* x0, const casadi_real* const* in,
+                                   const int* per_step, long long n, casadi_real* const* out) {
+  casadi_int sz_arg, sz_res, sz_iw, sz_w;
+  void** ptrs;
+  casadi_int* iw;
+  casadi_real* w;
+  int mem, flag;
+  if (${step}_work(&sz_arg, &sz_res, &sz_iw, &sz_w)) return 1;
+  ptrs = (void**) malloc(sizeof(void*) * (size_t) (sz_arg + sz_res + 1));
+  iw = (casadi_int*) malloc(sizeof(casadi_int) * (size_t) (sz_iw + 1));
+  w = (casadi_real*) malloc(sizeof(casadi_real) * (size_t) (sz_w + 2 * ${p}_numel_out[0] + 1));
+  if (!ptrs || !iw || !w) { free(ptrs); free(iw); free(w); return 2; }
+  ${step}_incref();
+  mem = ${step}_checkout();
+  flag = mem < 0 ? 3 : ${p}_run(x0, in, per_step, n, out, (const casadi_real**) ptrs,
+                                (casadi_real**) (ptrs + sz_arg), iw, w, w + sz_w, mem);
+  if (mem >= 0) ${step}_release(mem);
+  ${step}_decref();
+  free(ptrs); free(iw); free(w);
+  return flag;
+}
+"""
+
+#: A :class:`LoopFunction` with CasADi's calling convention (appended to :data:`LOOP_TEMPLATE`).
+ABI_TEMPLATE = r"""
+static const int ${p}_per_step[$nin] = {$per_step};
+$sparsity
+/* $p(x0, inputs...) -> outputs over $n steps; arg/res/iw/w sized by ${p}_work. */
+CASADI_SYMBOL_EXPORT int $p(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int sz_arg, sz_res, sz_iw, sz_w;
+  if (${step}_work(&sz_arg, &sz_res, &sz_iw, &sz_w)) return 1;
+  return ${p}_run(arg[0], arg, ${p}_per_step, $n, res, arg + $nin, res + $nout, iw, w, w + sz_w, mem);
+}
+CASADI_SYMBOL_EXPORT int ${p}_work(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw, casadi_int* sz_w) {
+  casadi_int a, r, i, v;
+  if (${step}_work(&a, &r, &i, &v)) return 1;
+  if (sz_arg) *sz_arg = a + $nin;
+  if (sz_res) *sz_res = r + $nout;
+  if (sz_iw) *sz_iw = i;
+  if (sz_w) *sz_w = v + 2 * ${p}_numel_out[0];
+  return 0;
+}
+CASADI_SYMBOL_EXPORT int ${p}_work_bytes(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw, casadi_int* sz_w) {
+  if (${p}_work(sz_arg, sz_res, sz_iw, sz_w)) return 1;
+  if (sz_arg) *sz_arg *= sizeof(const casadi_real*);
+  if (sz_res) *sz_res *= sizeof(casadi_real*);
+  if (sz_iw) *sz_iw *= sizeof(casadi_int);
+  if (sz_w) *sz_w *= sizeof(casadi_real);
+  return 0;
+}
+CASADI_SYMBOL_EXPORT int ${p}_checkout(void) { return ${step}_checkout(); }
+CASADI_SYMBOL_EXPORT void ${p}_release(int mem) { ${step}_release(mem); }
+CASADI_SYMBOL_EXPORT void ${p}_incref(void) { ${step}_incref(); }
+CASADI_SYMBOL_EXPORT void ${p}_decref(void) { ${step}_decref(); }
+CASADI_SYMBOL_EXPORT casadi_int ${p}_n_in(void) { return $nin; }
+CASADI_SYMBOL_EXPORT casadi_int ${p}_n_out(void) { return $nout; }
+CASADI_SYMBOL_EXPORT casadi_real ${p}_default_in(casadi_int i) { return 0; }
+CASADI_SYMBOL_EXPORT const char* ${p}_name_in(casadi_int i) {
+  switch (i) {
+$names_in    default: return 0;
+  }
+}
+CASADI_SYMBOL_EXPORT const char* ${p}_name_out(casadi_int i) {
+  switch (i) {
+$names_out    default: return 0;
+  }
+}
+CASADI_SYMBOL_EXPORT const casadi_int* ${p}_sparsity_in(casadi_int i) {
+  switch (i) {
+$sp_in    default: return 0;
+  }
+}
+CASADI_SYMBOL_EXPORT const casadi_int* ${p}_sparsity_out(casadi_int i) {
+  switch (i) {
+$sp_out    default: return 0;
+  }
+}
+"""
+
+ABI_HEADER = r"""
+#ifdef __cplusplus
+extern "C" {
+#endif
+/* $p: $n steps of $step (symquad driver loop), CasADi's calling convention. */
+int $p(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int ${p}_work(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw, casadi_int* sz_w);
+int ${p}_work_bytes(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw, casadi_int* sz_w);
+int ${p}_checkout(void);
+void ${p}_release(int mem);
+void ${p}_incref(void);
+void ${p}_decref(void);
+casadi_int ${p}_n_in(void);
+casadi_int ${p}_n_out(void);
+casadi_real ${p}_default_in(casadi_int i);
+const char* ${p}_name_in(casadi_int i);
+const char* ${p}_name_out(casadi_int i);
+const casadi_int* ${p}_sparsity_in(casadi_int i);
+const casadi_int* ${p}_sparsity_out(casadi_int i);
+#ifdef __cplusplus
+}
+#endif
+"""
+
+_DRIVER_HEADER = r"""
+#ifdef __cplusplus
+extern "C" {
+#endif
+/* ${p}_loop: n steps of $step; in[i] (i >= 1) per step if per_step[i], out[j] numel_out[j] x n. */
+int ${p}_loop(const casadi_real* x0, const casadi_real* const* in, const int* per_step, long long n,
+              casadi_real* const* out);
+#ifdef __cplusplus
+}
+#endif
+"""
+
+
+# ----- the step -------------------------------------------------------------------------
+def _check_step(step: Any) -> ca.Function:
+    if not isinstance(step, ca.Function):
+        raise ParameterError(f"step must be a casadi.Function, got {type(step).__name__}")
+    if step.n_in() < 1 or step.n_out() < 1:
+        raise ParameterError(f"step must have at least one input and one output (the state), "
+                             f"got {step.n_in()} and {step.n_out()}")
+    if step.sparsity_in(0) != step.sparsity_out(0):
+        raise ParameterError(f"step's first input and first output must be the carried state of one "
+                             f"shape, got {step.size_in(0)} and {step.size_out(0)}")
+    for kind, n, sp in (("input", step.n_in(), step.sparsity_in), ("output", step.n_out(), step.sparsity_out)):
+        for i in range(n):
+            if not sp(i).is_dense():
+                raise ParameterError(f"step {kind} {i} must be dense, got a sparse {sp(i).size()}")
+    return step
+
+
+def _renamed(step: ca.Function, name: str) -> ca.Function:
+    """``step`` under another C symbol: an SX step copied with common subexpressions merged
+    (the same operations on the same values), any other wrapped."""
+    if step.is_a("SXFunction"):
+        sym = step.sx_in()
+        return ca.Function(name, sym, ca.cse(step.call(sym)), step.name_in(), step.name_out())
+    sym = step.mx_in()
+    return ca.Function(name, sym, step.call(sym), step.name_in(), step.name_out())
+
+
+def _fill(template: str, p: str, step: ca.Function, step_symbol: str, **extra: Any) -> str:
+    return Template(template).substitute(
+        p=p, step=step_symbol, nin=step.n_in(), nout=step.n_out(),
+        numel_in=", ".join(str(step.numel_in(i)) for i in range(step.n_in())),
+        numel_out=", ".join(str(step.numel_out(i)) for i in range(step.n_out())), **extra)
+
+
+# ----- LoopFunction: a casadi.Function that generates as the driver -----------------------
+class LoopFunction(ca.Function):
+    """``n`` steps of ``step`` as a ``casadi.Function``. Build it with :func:`loop_function`.
+
+    In process it is ``step.mapaccum(n)`` with the constant inputs repeated;
+    :func:`symquad.codegen.generate_source` writes it as the generated driver loop.
+
+    Attributes
+    ----------
+    step : casadi.Function
+    n : int
+    per_step : tuple of bool
+        For each non-state input of ``step``: one column block per step (``True``) or one
+        value held over all steps.
+    """
+
+    def __init__(self, function: ca.Function, step: ca.Function, n: int, per_step: tuple[bool, ...]):
+        ca.Function.__init__(self, function)
+        self.step, self.n, self.per_step = step, n, per_step
+
+    def c_sources(self, step_symbol: str | None = None) -> tuple[list[ca.Function], str, str]:
+        """What code generation adds for this Function.
+
+        Returns the Functions CasADi must generate (the step under ``<name>_step``, or none
+        when ``step_symbol`` names a step generated already), and the C and header text of
+        the driver with CasADi's calling convention.
+        """
+        p = self.name()
+        extra = [] if step_symbol else [_renamed(self.step, p + "_step")]
+        step_symbol = step_symbol or p + "_step"
+
+        def sp(i, kind):
+            r, c = (self.size_in if kind == "in" else self.size_out)(i)
+            return f"static const casadi_int {p}_sp_{kind}{i}[3] = {{{r}, {c}, 1}};\n"
+
+        def cases(values):
+            return "".join(f"    case {i}: return {v};\n" for i, v in enumerate(values))
+
+        c_text = _fill(LOOP_TEMPLATE, p, self.step, step_symbol) + _fill(
+            ABI_TEMPLATE, p, self.step, step_symbol, n=self.n,
+            per_step=", ".join(["0"] + [str(int(b)) for b in self.per_step]),
+            sparsity="".join(sp(i, "in") for i in range(self.n_in()))
+            + "".join(sp(j, "out") for j in range(self.n_out())),
+            names_in=cases(f'"{s}"' for s in self.name_in()),
+            names_out=cases(f'"{s}"' for s in self.name_out()),
+            sp_in=cases(f"{p}_sp_in{i}" for i in range(self.n_in())),
+            sp_out=cases(f"{p}_sp_out{j}" for j in range(self.n_out())))
+        h_text = Template(ABI_HEADER).substitute(p=p, n=self.n, step=step_symbol)
+        return extra, c_text, h_text
+
+
+def loop_function(step: ca.Function, n: int, *, name: str = "rollout", per_step: Sequence[bool] | None = None,
+                  names_in: Sequence[str] | None = None, names_out: Sequence[str] | None = None) -> LoopFunction:
+    """``n`` steps of ``step`` as a Function that compiles to the generated driver loop.
+
+    Parameters
+    ----------
+    step : casadi.Function
+        First input and first output: the carried state (same shape); all dense.
+    n : int
+        Number of steps (>= 1).
+    name : str
+        Function (and C symbol) name.
+    per_step : sequence of bool, optional
+        One flag per non-state input of ``step``: ``True`` (default) takes one value per
+        step (the input is ``rows x cols*n``), ``False`` one value held over all steps.
+    names_in, names_out : sequence of str, optional
+        Input/output names (default: the step's; give e.g. ``x0`` for the state).
+
+    Returns
+    -------
+    LoopFunction
+        Inputs: state (as ``step``'s first input), then each non-state input; outputs:
+        each of ``step``'s outputs for all ``n`` steps side by side (column block k: step k).
+
+    Raises
+    ------
+    ParameterError
+        On a bad step, ``n``, ``name``, ``per_step`` or names.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> x, a = ca.SX.sym("x"), ca.SX.sym("a")
+    >>> step = ca.Function("step", [x, a], [x + a], ["x", "a"], ["x_next"])
+    >>> roll = loop_function(step, 3, per_step=[False], names_in=["x0", "a"])
+    >>> roll(1.0, 2.0)
+    DM([[3, 5, 7]])
+    """
+    step = _check_step(step)
+    name = check_name(name)
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ParameterError(f"n must be a positive integer, got {n!r}")
+    n = int(n)
+    n_arg = step.n_in() - 1
+    flags = (True,) * n_arg if per_step is None else tuple(per_step)
+    if len(flags) != n_arg or not all(isinstance(b, (bool, np.bool_)) for b in flags):
+        raise ParameterError(f"per_step must be {n_arg} booleans (one per non-state input of step), "
+                             f"got {per_step!r}")
+    flags = tuple(bool(b) for b in flags)
+    names_in = list(step.name_in() if names_in is None else names_in)
+    names_out = list(step.name_out() if names_out is None else names_out)
+    if len(names_in) != step.n_in() or len(names_out) != step.n_out() or len(set(names_in)) != len(names_in):
+        raise ParameterError(f"names_in/names_out must be {step.n_in()}/{step.n_out()} distinct names, "
+                             f"got {names_in!r} and {names_out!r}")
+    acc = step.mapaccum(name + "_acc", n)
+    ins = [ca.MX.sym(names_in[0], *step.size_in(0))]
+    call = [ins[0]]
+    for i, each in enumerate(flags, start=1):
+        r, c = step.size_in(i)
+        sym = ca.MX.sym(names_in[i], r, c * n if each else c)
+        ins.append(sym)
+        call.append(sym if each else ca.repmat(sym, 1, n))
+    fn = ca.Function(name, ins, acc.call(call), names_in, names_out)
+    return LoopFunction(fn, step, n, flags)
+
+
+# ----- compile_loop: the ctypes driver --------------------------------------------------
+_VP = ctypes.c_void_p
+
+
+class CompiledLoop:
+    """The compiled driver loop of one step Function. Build it with :func:`compile_loop`.
+
+    ``loop(x0, *args, n=None)`` returns what ``step.mapaccum(n)(x0, *args)`` returns, as
+    numpy arrays (one array, or a tuple for several outputs; output j has shape
+    ``rows_j x cols_j*n``, column block k from step k).
+
+    Attributes
+    ----------
+    step : casadi.Function
+        The in-process step.
+    name : str
+        C name prefix (the driver is ``<name>_loop``).
+    library : pathlib.Path
+        The cached shared library.
+    """
+
+    def __init__(self, step: ca.Function, name: str, library: Path, dll: ctypes.CDLL):
+        self.step, self.name, self.library = step, name, library
+        self._dll = dll
+        fn = getattr(dll, name + "_loop")
+        fn.argtypes = [_VP, ctypes.POINTER(_VP), ctypes.POINTER(ctypes.c_int), ctypes.c_longlong,
+                       ctypes.POINTER(_VP)]
+        fn.restype = ctypes.c_int
+        self._fn = fn
+        self._shape_in = [step.size_in(i) for i in range(step.n_in())]
+        self._shape_out = [step.size_out(j) for j in range(step.n_out())]
+        self._names = step.name_in()
+
+    def __repr__(self) -> str:
+        return f"CompiledLoop({self.step.name()!r}, name={self.name!r}, library={str(self.library)!r})"
+
+    def _label(self, i: int) -> str:
+        if i == 0:
+            return f"x0 (the state {self._names[0]} of {self.step.name()!r})"
+        return f"{self._names[i]} (input {i} of {self.step.name()!r})"
+
+    def _arg(self, i: int, value: Any) -> np.ndarray:
+        r, c = self._shape_in[i]
+        label = self._label(i)
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ParameterError(f"{label} must be real numbers, got {value!r}") from None
+        if arr.ndim == 0:
+            arr = arr.reshape(1, 1)
+        elif arr.ndim == 1:
+            arr = arr.reshape(r, 1) if (c == 1 and arr.size == r) else arr.reshape(1, -1)
+        if arr.ndim != 2 or arr.shape[0] != r or arr.shape[1] == 0 or arr.shape[1] % c:
+            what = f"({r}, {c})" if i == 0 else f"({r}, {c}) (constant) or ({r}, {c}*n) (per step)"
+            raise ParameterError(f"{label} must have shape {what}, got shape {np.shape(value)}")
+        if not np.all(np.isfinite(arr)):
+            raise ParameterError(f"{label} must be finite")
+        return arr
+
+    def __call__(self, x0: Any, *args: Any, n: int | None = None):
+        """Run ``n`` steps from ``x0``; see the class docstring.
+
+        Parameters
+        ----------
+        x0 : array_like
+            The state (shape of the step's first input; a vector for a column).
+        *args : array_like
+            Each non-state input: ``rows x cols`` (held constant) or ``rows x cols*n`` (one
+            column block per step). A 1-D array is a column if it has ``rows`` entries of a
+            column input, else a row.
+        n : int, optional
+            Number of steps; default: from the per-step inputs.
+
+        Returns
+        -------
+        numpy.ndarray or tuple of numpy.ndarray
+
+        Raises
+        ------
+        ParameterError
+            On a wrong number of inputs, a wrong shape, a non-finite value or a bad ``n``.
+        CodegenError
+            If the generated step reports a failure.
+        """
+        n_arg = len(self._shape_in) - 1
+        if len(args) != n_arg:
+            raise ParameterError(f"{self.step.name()!r} loop takes x0 and {n_arg} inputs "
+                                 f"({', '.join(self._names[1:])}), got {len(args)}")
+        x = self._arg(0, x0)
+        if x.shape != self._shape_in[0]:
+            raise ParameterError(f"{self._label(0)} must have shape {self._shape_in[0]}, got shape {np.shape(x0)}")
+        arrs = [self._arg(i, a) for i, a in enumerate(args, start=1)]
+        if n is not None and (isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1):
+            raise ParameterError(f"n must be a positive integer, got {n!r}")
+        blocks = {a.shape[1] // self._shape_in[i][1] for i, a in enumerate(arrs, start=1)} - {1}
+        if n is None:
+            if len(blocks) > 1:
+                raise ParameterError(f"per-step inputs disagree on the number of steps: {sorted(blocks)}")
+            if not blocks:
+                raise ParameterError("n must be given when every input is constant")
+            n = blocks.pop()
+        n = int(n)
+        for i, a in enumerate(arrs, start=1):
+            if a.shape[1] not in (self._shape_in[i][1], self._shape_in[i][1] * n):
+                raise ParameterError(f"{self._label(i)} must have {self._shape_in[i][1]} (constant) or "
+                                     f"{self._shape_in[i][1] * n} (per step, n = {n}) columns, "
+                                     f"got shape {a.shape}")
+        x = np.asfortranarray(x)
+        ins = [x] + [np.asfortranarray(a) for a in arrs]
+        per = (ctypes.c_int * len(ins))(0, *[int(a.shape[1] != self._shape_in[i][1])
+                                             for i, a in enumerate(arrs, start=1)])
+        bufs = [np.empty((n * c, r)) for r, c in self._shape_out]  # row k*c+j: column j of step k
+        in_p = (_VP * len(ins))(*[a.ctypes.data for a in ins])
+        out_p = (_VP * len(bufs))(*[b.ctypes.data for b in bufs])
+        flag = self._fn(x.ctypes.data, in_p, per, n, out_p)
+        if flag:
+            raise CodegenError(f"generated loop {self.name}_loop failed (code {flag})")
+        outs = tuple(b.T for b in bufs)
+        return outs[0] if len(outs) == 1 else outs
+
+
+def compile_loop(step: ca.Function, *, name: str, cache_dir=None, compiler=None, flags=None) -> CompiledLoop:
+    """Generate, compile (or load from the cache) and load the driver loop of ``step``.
+
+    Parameters
+    ----------
+    step : casadi.Function
+        First input and first output: the carried state (same shape); all dense.
+    name : str
+        A C identifier naming the library and the driver ``<name>_loop``.
+    cache_dir, compiler, flags
+        See :func:`symquad.codegen.compile_library`.
+
+    Returns
+    -------
+    CompiledLoop
+
+    Raises
+    ------
+    ParameterError
+        On a bad step or name.
+    CodegenError
+        No compiler, a compile error (the compiler's message), or a library that cannot be
+        loaded even after a rebuild.
+
+    Examples
+    --------
+    >>> import casadi as ca, tempfile
+    >>> x, a = ca.SX.sym("x"), ca.SX.sym("a")
+    >>> step = ca.Function("step", [x, a], [2 * x + a], ["x", "a"], ["x_next"])
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     loop = compile_loop(step, name="demo", cache_dir=d)
+    ...     loop(1.0, [[0.0, 1.0, 0.0]]).tolist()
+    [[2.0, 5.0, 10.0]]
+    """
+    step = _check_step(step)
+    name = check_name(name)
+    symbol = name + "_step"
+    c_text, h_text = casadi_source([_renamed(step, symbol)], name)
+    c_text += _fill(LOOP_TEMPLATE, name, step, symbol) + _fill(DRIVER_TEMPLATE, name, step, symbol)
+    h_text += Template(_DRIVER_HEADER).substitute(p=name, step=symbol)
+    build = dict(cache_dir=cache_dir, compiler=compiler, flags=flags)
+    lib, compiled = build_library(name, c_text, h_text, **build)
+    try:
+        return CompiledLoop(step, name, lib, _load_dll(lib))
+    except CodegenError:
+        if compiled:
+            raise
+    lib, _ = build_library(name, c_text, h_text, force=True, **build)  # a cached file that fails to load
+    return CompiledLoop(step, name, lib, _load_dll(lib))
+
+
+def _load_dll(lib: Path) -> ctypes.CDLL:
+    try:
+        return ctypes.CDLL(str(lib))
+    except OSError as exc:
+        raise CodegenError(f"cannot load {str(lib)!r}: {exc}") from None
