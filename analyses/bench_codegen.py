@@ -3,9 +3,13 @@
 Measures, in one run, the cost of one state-derivative evaluation and of a rollout
 (default 10 s at 1 ms = 10,000 RK4 steps) of the default preset for:
 
-* the compiled library (``symquad.codegen.compile_functions``), called as a
-  ``casadi.Function`` with ``DM`` arguments, with numpy arguments (conversion included),
-  and its ``rollout`` symbol called directly through ctypes (no conversions);
+* the compiled library (``symquad.codegen.compile_functions``; its ``rollout`` is the
+  generated driver loop of :mod:`symquad.fastloop`), called as a ``casadi.Function`` with
+  ``DM`` arguments, with numpy arguments (conversion included), and its ``rollout`` symbol
+  called directly through ctypes (no conversions);
+* the compiled loop (``symquad.fastloop.compile_loop`` of the RK4 step: the generated driver
+  called through ctypes with numpy arrays, shape checks and output allocation included);
+* for comparison, CasADi's own generated ``mapaccum`` rollout through ``casadi.external``;
 * CasADi's in-process virtual machine (the same Functions, not compiled);
 * a plain numpy implementation with a Python RK4 loop;
 * the yardstick: a small hand-written C model + RK4 loop, compiled with the same
@@ -34,6 +38,7 @@ import numpy as np
 from symquad import build_model, presets
 from symquad.codegen import (DEFAULT_FLAGS, LINK_FLAGS, compile_functions, compile_library, model_functions,
                              resolve_compiler)
+from symquad.fastloop import compile_loop
 
 HAND_C = r"""
 #include <math.h>
@@ -191,6 +196,9 @@ def run(duration: float, dt: float, repeats: int, cache_dir: str | None, work: P
     comp = compile_functions(fns, name="bench_quad", cache_dir=cache_dir)
     build_s = time.perf_counter() - t0
     lib_path = compile_library(fns, name="bench_quad", cache_dir=cache_dir)  # cache hit: the same .so
+    loop = compile_loop(vm["step"], name="bench_loop", cache_dir=cache_dir)
+    mapacc = compile_functions([ca.Function(vm["rollout"])], name="bench_mapaccum",  # plain copy: CasADi's code
+                               cache_dir=cache_dir)["rollout"]
 
     hand = _build_hand(work)
     xd_c = np.zeros(12)
@@ -218,6 +226,10 @@ def run(duration: float, dt: float, repeats: int, cache_dir: str | None, work: P
         _median_time(lambda: np.asarray(comp["rollout"](x0, U, p0, dt)), repeats))
     rows["compiled (same .so via ctypes, no conversions)"] = (
         _median_time(raw_f, repeats, f_number), _median_time(raw_roll, repeats))
+    rows["compiled loop (generated driver via ctypes)"] = (
+        None, _median_time(lambda: loop(x0, U, p0, dt), repeats))
+    rows["compiled mapaccum (CasADi's generated code, casadi.external, DM in/out)"] = (
+        None, _median_time(lambda: mapacc(x0d, Ud, pd, dtd), repeats))
     rows["CasADi VM (in-process, DM in/out)"] = (
         _median_time(lambda: vm["f"](xsd, usd, pd), repeats, f_number),
         _median_time(lambda: vm["rollout"](x0d, Ud, pd, dtd), repeats))
@@ -232,6 +244,8 @@ def run(duration: float, dt: float, repeats: int, cache_dir: str | None, work: P
     # Agreement of the final states (the yardstick computes the same model).
     finals = {
         "compiled": np.asarray(comp["rollout"](x0, U, p0, dt))[:, -1],
+        "loop": loop(x0, U, p0, dt)[:, -1],
+        "mapaccum": np.asarray(mapacc(x0, U, p0, dt))[:, -1],
         "vm": np.asarray(vm["rollout"](x0, U, p0, dt))[:, -1],
         "numpy": numpy_rollout(x0, U, p0, dt)[:, -1],
         "hand C": X_hand[-1],
@@ -262,25 +276,35 @@ def format_report(res: dict, argv_text: str) -> str:
         "| --- | ---: | ---: | ---: | ---: |",
     ]
     for name, (tf, tr) in rows.items():
-        lines.append(f"| {name} | {tf * 1e6:.2f} | {tr * 1e3:.3f} | {tr / hand_roll:.2f} | {vm_roll / tr:.1f} |")
+        f_text = "-" if tf is None else f"{tf * 1e6:.2f}"
+        lines.append(f"| {name} | {f_text} | {tr * 1e3:.3f} | {tr / hand_roll:.2f} | {vm_roll / tr:.1f} |")
     comp_dm = rows["compiled (casadi.external, DM in/out)"][1]
     comp_raw = rows["compiled (same .so via ctypes, no conversions)"][1]
-    ok1 = comp_dm <= 1.2 * hand_roll
-    ok2 = vm_roll >= 10 * comp_dm
+    comp_loop = rows["compiled loop (generated driver via ctypes)"][1]
+    mapacc = rows["compiled mapaccum (CasADi's generated code, casadi.external, DM in/out)"][1]
+
+    def verdict(ok: bool) -> str:
+        return "met" if ok else "MISSED"
+
     lines += [
         "",
-        "Targets (compiled rollout as a casadi.Function with DM arguments):",
-        f"- within 1.2x of hand-written C: {comp_dm / hand_roll:.2f}x -> {'met' if ok1 else 'MISSED'} "
-        f"(the generated kernel alone, via ctypes: {comp_raw / hand_roll:.2f}x)",
-        f"- at least 10x faster than the VM: {vm_roll / comp_dm:.1f}x -> {'met' if ok2 else 'MISSED'} "
-        f"(kernel alone: {vm_roll / comp_raw:.1f}x)",
+        "Targets (the compiled rollout: `compile_loop`, numpy in and out; in brackets the same "
+        "driver as `load_functions(...)[\"rollout\"]`, a casadi.external called with DM):",
+        f"- within 1.2x of hand-written C: {comp_loop / hand_roll:.2f}x -> {verdict(comp_loop <= 1.2 * hand_roll)} "
+        f"(casadi.external: {comp_dm / hand_roll:.2f}x -> {verdict(comp_dm <= 1.2 * hand_roll)}; "
+        f"the raw symbol via ctypes: {comp_raw / hand_roll:.2f}x; CasADi's mapaccum code: "
+        f"{mapacc / hand_roll:.2f}x)",
+        f"- at least 10x faster than the VM: {vm_roll / comp_loop:.1f}x -> {verdict(vm_roll >= 10 * comp_loop)} "
+        f"(casadi.external: {vm_roll / comp_dm:.1f}x)",
         "",
-        f"Reading: the hand-written C loop itself is {vm_roll / hand_roll:.1f}x faster than the VM, so "
-        "a 10x margin over the VM would need the generated code to beat the yardstick. The compiled "
-        "rollout's extra cost over the hand loop is CasADi's mapaccum "
-        "plumbing (p and dt repeated per step, copies between its nested levels) and, through "
-        "casadi.external, the allocation of the 12 x N output. With numpy arguments CasADi's "
-        "numpy/DM conversion dominates.",
+        f"Reading: the hand-written C loop itself is {vm_roll / hand_roll:.1f}x faster than the VM in this run, "
+        "so the 10x margin over the VM cannot be met by any generated code that is not faster than the "
+        "yardstick. The driver loop removes mapaccum's plumbing (inputs repeated per step, copies "
+        "between its nested levels) and the generated step has its common subexpressions merged "
+        "(ca.cse: the rotor forces once per RK4 step, as in the hand loop); what remains is the "
+        "generated expression form (more divisions and a tan where the hand code shares st/ct) and, "
+        "for casadi.external, the allocation of the 12 x N output. With numpy "
+        "arguments to casadi.external CasADi's numpy/DM conversion dominates.",
         "",
         "Final-state agreement with the compiled rollout (max relative difference): "
         + ", ".join(f"{k} {v:.1e}" for k, v in res["diffs"].items()) + ".",

@@ -15,6 +15,7 @@ from importlib.metadata import PackageNotFoundError, version as _version
 
 from . import presets
 from .codegen import compile_functions, load_functions, model_functions
+from .fastloop import CompiledLoop, LoopFunction, compile_loop, loop_function
 from .standalone import export_standalone
 from .errors import CodegenError, ParameterError, SimulationError, SymquadError, TrimError
 from .model import INPUT_LABELS, STATE_LABELS, STATE_UNITS, QuadModel, build_model, dynamics
@@ -59,6 +60,10 @@ __all__ = [
     "model_functions",
     "compile_functions",
     "load_functions",
+    "compile_loop",
+    "CompiledLoop",
+    "loop_function",
+    "LoopFunction",
     "export_standalone",
     "SymquadError",
     "ParameterError",

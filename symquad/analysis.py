@@ -14,11 +14,15 @@ from dataclasses import dataclass, field
 import control
 import numpy as np
 
+from . import presets
 from ._checks import as_positive
+from .controller import pid_controller
 from .errors import ParameterError
 from .linear import RankReport, channels, controllability, eigenvalues, linearize, observability
 from .loops import LoopAnalysis, PIDGains, analyze_loop, paper_gains, sampled_margins
-from .model import QuadModel
+from .model import QuadModel, build_model
+from .scenarios import run_scenario
+from .simulate import simulate
 from .trim import OperatingPoint, hover_trim
 
 __all__ = ["HoverAnalysis", "analyze_hover", "ReportData", "collect_report", "AXES"]
@@ -128,17 +132,26 @@ class ReportData:
     hover : HoverAnalysis
     kick : SimResult
         The paper's scenario: level hover at 10 m, random body rates up to 300 deg/s.
-    pd_pid : dict of str to SimResult
-        The gust scenario with the paper's PD (``Ki = 0``) and its PID.
+    disturbance : dict of str to SimResult
+        A constant roll torque ``disturbance_torque`` on the PD (``Ki = 0``) and on the PID
+        with anti-windup ``none``, ``reset`` (the paper's) and ``clamp``.
+    disturbance_torque : float
+        [N m], chosen so that the PD's predicted offset is 0.1 rad.
+    pd_offset : float
+        The PD's steady roll offset predicted by hand, ``tau / (Ixx Kp)`` [rad].
     antiwindup : dict of str to SimResult
-        A saturating kick (low ``w_max``) with each anti-windup strategy.
+        A 300 deg/s yaw kick with the rotor limit lowered to 1.095 times the hover speed
+        (little yaw authority, so the motors saturate), for each anti-windup strategy.
     seed : int
     backend : str
+        The backend the simulations ran on.
     """
 
     hover: HoverAnalysis
     kick: "SimResult"
-    pd_pid: dict
+    disturbance: dict
+    disturbance_torque: float
+    pd_offset: float
     antiwindup: dict
     seed: int
     backend: str
@@ -153,7 +166,7 @@ def collect_report(params=None, *, seed: int = 1, backend: str = "auto", cache_d
     params : QuadParams, optional
         The default preset if omitted.
     seed : int
-        Seed of the random scenarios.
+        Seed of the random kick.
     backend : str
         Simulation backend: ``"auto"`` (compiled C, falling back to CasADi with a warning),
         ``"compiled"``, ``"casadi"``.
@@ -166,19 +179,30 @@ def collect_report(params=None, *, seed: int = 1, backend: str = "auto", cache_d
     -------
     ReportData
     """
-    from . import presets
-    from .model import build_model
-    from .scenarios import compare_pd_pid, run_scenario
-
     params = presets.get(presets.DEFAULT) if params is None else params
     gains = paper_gains()
     g = (gains.kd, gains.kp, gains.ki)
-    hover = analyze_hover(build_model(params), gains=gains, period=period)
-    common = dict(seed=seed, backend=backend, cache_dir=cache_dir, gains=g, controller_dt=period)
-    kick = run_scenario("kick", params, **common)
-    pd_pid = compare_pd_pid("gust", params, **common)
-    # Saturation: a rotor limit only 20 % above hover and a hard kick.
-    low = params.replace(w_max=1.2 * params.hover_speed, name=f"{params.name}-low-w_max")
-    aw = {name: run_scenario("kick", low, antiwindup=name, kick=600.0, **common)
+    model = build_model(params)
+    hover = analyze_hover(model, gains=gains, period=period)
+    kick = run_scenario("kick", params, seed=seed, backend=backend, cache_dir=cache_dir, gains=g,
+                        controller_dt=period)
+    x0 = np.zeros(12)
+    x0[2] = 10.0
+    offset = 0.1
+    tau = offset * params.Ixx * gains.kp
+    runs = {"PD": ((gains.kd, gains.kp, 0.0), "none"), "PID, none": (g, "none"),
+            "PID, reset (paper)": (g, "reset"), "PID, clamp": (g, "clamp")}
+    disturbance = {
+        label: simulate(model, pid_controller(params, gains=gg, antiwindup=aw, period=period), x0, 30.0,
+                        torque=(tau, 0.0, 0.0), backend=backend, cache_dir=cache_dir)
+        for label, (gg, aw) in runs.items()
+    }
+    low = params.replace(w_max=1.095 * params.hover_speed, name=f"{params.name}-low-w_max")
+    low_model = build_model(low)
+    x_yaw = x0.copy()
+    x_yaw[11] = np.radians(300.0)
+    aw = {name: simulate(low_model, pid_controller(low, gains=g, antiwindup=name, period=period), x_yaw, 30.0,
+                         backend=backend, cache_dir=cache_dir)
           for name in ("none", "reset", "clamp", "back-calculation")}
-    return ReportData(hover=hover, kick=kick, pd_pid=pd_pid, antiwindup=aw, seed=seed, backend=backend)
+    return ReportData(hover=hover, kick=kick, disturbance=disturbance, disturbance_torque=tau, pd_offset=offset,
+                      antiwindup=aw, seed=seed, backend=kick.meta.get("backend", backend))

@@ -206,7 +206,8 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--gains", nargs=3, type=float, default=PAPER_GAINS, metavar=("KD", "KP", "KI"),
                    help="PID gains (default the paper's 4 3 5.5)")
     p.add_argument("--antiwindup", choices=ANTIWINDUP, default="reset", help="anti-windup (default reset)")
-    p.add_argument("--backend", choices=BACKENDS, default="compiled", help="integration backend")
+    p.add_argument("--backend", choices=BACKENDS, default="auto",
+                   help="integration backend (default auto: compiled C, else in-process CasADi with a warning)")
     p.add_argument("--out", metavar="DIR", required=True, help="output folder")
     p.add_argument("--animate", action="store_true", help="also write animation.gif")
     p.add_argument("--fps", type=float, default=15.0, help="frames per second of the animation")
@@ -217,7 +218,38 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
 
 
 #: Functions that add one subcommand each; a subcommand sets ``func`` to its runner.
-_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_info, _add_linearize, _add_codegen, _add_simulate]
+# ----- report --------------------------------------------------------------------------
+def _run_report(args: argparse.Namespace) -> int:
+    from .analysis import collect_report
+    from .report import write_report
+
+    params = params_from_args(args)
+    data = collect_report(params, seed=args.seed, backend=args.backend, cache_dir=args.cache_dir,
+                          period=args.controller_dt)
+    path = write_report(data, args.out)
+    print(f"report for {params.name!r} written to {path}")
+    return 0
+
+
+def _add_report(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("report", help="the full report: trim, linear model, PID margins, nonlinear checks",
+                       description="Analyse a quadcopter end to end and write report.md with figures: hover trim, "
+                                   "exact linear model, controllability, channels, PID loop margins and root locus, "
+                                   "and nonlinear simulations that check the linear design.")
+    add_params_arguments(p)
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
+    p.add_argument("--seed", type=int, default=1, help="seed of the random kick (default 1)")
+    p.add_argument("--controller-dt", type=float, default=0.005, metavar="S",
+                   help="controller period in s (default 0.005, the paper's)")
+    p.add_argument("--backend", choices=("auto", "compiled", "casadi"), default="auto",
+                   help="simulation backend (default auto: compiled C, else in-process CasADi with a warning)")
+    p.add_argument("--cache-dir", default=None, metavar="DIR",
+                   help="cache of compiled libraries (default $SYMQUAD_CACHE_DIR or ~/.cache/symquad)")
+    p.set_defaults(func=_run_report)
+
+
+_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_info, _add_linearize, _add_codegen, _add_simulate,
+                                                                 _add_report]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -124,18 +124,28 @@ def render_markdown(data: ReportData, figures: dict[str, str]) -> str:
               f"Peak attitude {_peak(k, ['phi', 'theta', 'psi']):.1f} deg; within 1 deg of level after "
               f"{_settle(k, ['phi', 'theta', 'psi'])} s. Trajectory: `kick.csv`.", "",
               f"![Kick]({figures['kick']})", "",
-              "### PD versus PID under a gust", "",
-              "| controller | peak attitude [deg] | final attitude error [deg] |", "| --- | ---: | ---: |"]
-    for label, r in data.pd_pid.items():
-        final = float(np.degrees(np.abs(r.stack(["phi", "theta", "psi"])[-1]).max()))
-        lines.append(f"| {label} | {_peak(r, ['phi', 'theta', 'psi']):.2f} | {final:.3f} |")
-    lines += ["", f"![PD vs PID]({figures['pd_pid']})", "",
+              "### PD versus PID under a constant disturbance torque", "",
+              f"A constant roll torque of {data.disturbance_torque:.3g} N m from level hover. By hand, the PD "
+              f"(`I phi'' = tau - I (Kd phi' + Kp phi)`) settles at `tau / (Ixx Kp)` = {data.pd_offset:.3f} rad; "
+              "an integral term should take the offset to zero.", "",
+              "| controller | final roll [rad] | final / PD prediction |", "| --- | ---: | ---: |"]
+    for label, r in data.disturbance.items():
+        final = float(r["phi"][-1])
+        lines.append(f"| {label} | {final:.4f} | {final / data.pd_offset:.3f} |")
+    lines += ["", "The paper's `reset` anti-windup zeroes the integrators whenever any exceeds 0.01, so under a "
+              "steady disturbance its PID behaves as the PD and keeps the offset.", "",
+              f"![Constant torque]({figures['disturbance']})", "",
               "### Anti-windup under rotor saturation", "",
-              "A hard kick with the rotor limit lowered to 1.2 times the hover speed.", "",
-              "| anti-windup | status | peak attitude [deg] | within 1 deg after [s] |", "| --- | --- | ---: | --- |"]
+              "A 300 deg/s yaw kick with the rotor limit lowered to 1.095 times the hover speed, so yaw "
+              "authority is small and the motors saturate.", "",
+              "| anti-windup | status | peak yaw [deg] | overshoot [deg] | within 2 deg after [s] |",
+              "| --- | --- | ---: | ---: | --- |"]
     for label, r in data.antiwindup.items():
         status = r.status if r.ok else f"{r.status} at {r.t_diverged:.2f} s"
-        lines.append(f"| {label} | {status} | {_peak(r, ['phi', 'theta']):.1f} | {_settle(r, ['phi', 'theta'])} |")
+        psi = np.degrees(r["psi"])
+        i0 = int(np.argmax(np.abs(psi)))
+        over = float(max(0.0, -np.sign(psi[i0]) * (psi[i0:].min() if psi[i0] > 0 else psi[i0:].max())))
+        lines.append(f"| {label} | {status} | {abs(psi[i0]):.1f} | {over:.1f} | {_settle(r, ['psi'], 2.0)} |")
     lines += ["", f"![Anti-windup]({figures['antiwindup']})", ""]
     return "\n".join(lines)
 
@@ -172,8 +182,8 @@ def write_report(data: ReportData, out_dir: str | os.PathLike, *, dpi: int = 100
         "nyquist": nyquist_figure(loops),
         "root_locus": root_locus_figure(data.hover.loops["roll"]),
         "kick": plot_overview(data.kick),
-        "pd_pid": plot_comparison(data.pd_pid),
-        "antiwindup": plot_comparison(data.antiwindup, signals=("phi", "theta")),
+        "disturbance": plot_comparison(data.disturbance, signals=("phi",)),
+        "antiwindup": plot_comparison(data.antiwindup, signals=("psi", "wz")),
     }
     names = {}
     for key, fig in figs.items():

@@ -68,7 +68,7 @@ class Scenario:
     force: Callable[[float], Any] | None = field(default=None, repr=False)
     torque: Callable[[float], Any] | None = field(default=None, repr=False)
 
-    def run(self, *, backend: str = "compiled", dt: float | None = None, cache_dir: Any = None) -> SimResult:
+    def run(self, *, backend: str = "auto", dt: float | None = None, cache_dir: Any = None) -> SimResult:
         """Simulate the scenario (see :func:`symquad.simulate.simulate`)."""
         return simulate(self.model, self.controller, self.x0, self.t_final, dt=dt, backend=backend,
                         force=self.force, torque=self.torque, cache_dir=cache_dir,
@@ -170,14 +170,14 @@ def make_scenario(name: str, params: QuadParams | None = None, *, seed: int = 0,
     return Scenario(name, desc, build_model(plant), controller, x0, t_final, int(seed), force, torque)
 
 
-def run_scenario(name: str, params: QuadParams | None = None, *, backend: str = "compiled",
+def run_scenario(name: str, params: QuadParams | None = None, *, backend: str = "auto",
                  dt: float | None = None, cache_dir: Any = None, **kwargs: Any) -> SimResult:
     """Build and run a scenario: ``make_scenario(name, params, **kwargs).run(...)``."""
     return make_scenario(name, params, **kwargs).run(backend=backend, dt=dt, cache_dir=cache_dir)
 
 
 def compare_pd_pid(name: str = "gust", params: QuadParams | None = None, *, gains: Any = PAPER_GAINS,
-                   backend: str = "compiled", dt: float | None = None, cache_dir: Any = None,
+                   backend: str = "auto", dt: float | None = None, cache_dir: Any = None,
                    **kwargs: Any) -> dict[str, SimResult]:
     """Run a scenario with the paper's PD (``Ki = 0``) and with its PID.
 

@@ -12,9 +12,11 @@ parameters ``p`` (25) and the controller vector ``c``. ``cl_rollout`` is its ``m
 over a chunk of periods, so the loop over periods runs inside (compiled) CasADi; Python
 only loops over chunks and checks each for divergence. Backends:
 
-``"compiled"`` (default)
+``"auto"`` (default)
+    ``"compiled"`` where a C compiler works, else ``"casadi"`` with one warning that says why;
+``"compiled"``
     ``cl_step`` and ``cl_rollout`` generated as C, compiled and cached by
-    :func:`symquad.codegen.load_functions`;
+    :func:`symquad.codegen.load_functions`; a failing compiler raises ``CodegenError``;
 ``"casadi"``
     the same Functions in CasADi's virtual machine;
 ``"cvodes"``
@@ -39,7 +41,8 @@ from ._checks import as_choice, as_positive, as_vector
 from .controller import (CONTROLLER_STATE_LABELS, N_C, N_XI, SETPOINT_LABELS, PIDController,
                          control_law)
 from .allocation import VIRTUAL_INPUT_LABELS, VIRTUAL_INPUT_UNITS
-from .errors import ParameterError, SimulationError
+from .codegen import load_functions
+from .errors import ParameterError
 from .integrate import rk4
 from .model import INPUT_LABELS, INPUT_UNITS, N_INPUTS, N_PARAMS, N_STATES, STATE_LABELS, STATE_UNITS, \
     QuadModel, dynamics
@@ -50,7 +53,7 @@ __all__ = ["simulate", "closed_loop", "ClosedLoop", "closed_loop_functions", "BA
            "DISTURBANCE_LABELS", "DEFAULT_THETA_LIMIT"]
 
 #: Integration backends of :func:`simulate`.
-BACKENDS: tuple[str, ...] = ("compiled", "casadi", "cvodes")
+BACKENDS: tuple[str, ...] = ("auto", "compiled", "casadi", "cvodes")
 #: The disturbance vector: inertial force [N] and body torque [N m].
 DISTURBANCE_LABELS: tuple[str, ...] = ("Fx", "Fy", "Fz", "tau_dx", "tau_dy", "tau_dz")
 _DIST_UNITS = ("N",) * 3 + ("N m",) * 3
@@ -117,13 +120,9 @@ def closed_loop_functions(antiwindup: str, n_substeps: int = 1, chunk: int = 100
 
 
 def _load(functions: dict[str, ca.Function], backend: str, name: str, cache_dir) -> dict[str, ca.Function]:
-    if backend != "compiled":
+    if backend not in ("auto", "compiled"):
         return functions
-    try:
-        from .codegen import load_functions
-    except ImportError as exc:  # pragma: no cover - codegen is part of the package
-        raise SimulationError(f"backend 'compiled' needs symquad.codegen: {exc}") from None
-    return load_functions(list(functions.values()), name=name, backend="compiled", cache_dir=cache_dir)
+    return load_functions(list(functions.values()), name=name, backend=backend, cache_dir=cache_dir)
 
 
 def _time_function(name: str, fun: Any) -> Callable[[float], np.ndarray] | None:
@@ -336,7 +335,7 @@ class ClosedLoop:
 
 
 def closed_loop(model: QuadModel, controller: PIDController, *, dt: float | None = None,
-                backend: str = "compiled", cache_dir: Any = None, chunk: int = 1000,
+                backend: str = "auto", cache_dir: Any = None, chunk: int = 1000,
                 rtol: float = 1e-12, atol: float = 1e-12) -> ClosedLoop:
     """Prepare (build, and for ``"compiled"`` compile or load from the cache) a closed loop.
 
@@ -388,14 +387,15 @@ def closed_loop(model: QuadModel, controller: PIDController, *, dt: float | None
         plant = ca.integrator("plant", "cvodes", {"x": x, "u": u, "p": p, "ode": ode}, 0.0, period,
                               {"abstol": atol, "reltol": rtol, "max_num_steps": 100000})
         return ClosedLoop(model, controller, period, 1, backend, {"plant": plant}, chunk)
-    fns = closed_loop_functions(controller.antiwindup, n_sub, chunk)
+    source = closed_loop_functions(controller.antiwindup, n_sub, chunk)
     tag = controller.antiwindup.replace("-", "_")
-    fns = _load(fns, backend, f"closed_loop_{tag}_s{n_sub}_n{chunk}", cache_dir)
-    return ClosedLoop(model, controller, period / n_sub, n_sub, backend, fns, chunk)
+    fns = _load(source, backend, f"closed_loop_{tag}_s{n_sub}_n{chunk}", cache_dir)
+    used = "casadi" if fns["cl_step"] is source["cl_step"] else "compiled"  # what "auto" ended with
+    return ClosedLoop(model, controller, period / n_sub, n_sub, used, fns, chunk)
 
 
 def simulate(model: QuadModel, controller: PIDController, x0: Any = None, t_final: float = 10.0, *,
-             dt: float | None = None, backend: str = "compiled", force: Any = None, torque: Any = None,
+             dt: float | None = None, backend: str = "auto", force: Any = None, torque: Any = None,
              xi0: Any = None, theta_limit: float = DEFAULT_THETA_LIMIT, cache_dir: Any = None,
              rtol: float = 1e-12, atol: float = 1e-12, meta: dict | None = None) -> SimResult:
     """Simulate the plant under the sampled PID controller.
@@ -414,7 +414,8 @@ def simulate(model: QuadModel, controller: PIDController, x0: Any = None, t_fina
     dt : float, optional
         RK4 step [s], a whole fraction of the controller period (default: the period).
     backend : str
-        ``"compiled"`` (default), ``"casadi"`` or ``"cvodes"``; see the module docstring.
+        ``"auto"`` (default: compiled, else in-process with a warning), ``"compiled"``,
+        ``"casadi"`` or ``"cvodes"``; see the module docstring.
     force, torque : callable or 3 floats, optional
         External inertial force [N] and body torque [N m], constant or functions of time.
     xi0 : array_like (4,), optional

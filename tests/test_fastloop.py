@@ -203,7 +203,7 @@ def test_second_compile_hits_the_cache_and_the_template_is_hashed(tmp_path, monk
     second = compile_loop(step, name="toy", cache_dir=cache)
     assert _calls(log) == 1 and second.library == first.library
     X0 = np.eye(2)
-    args = (X0, [1.0, 2.0], np.ones((2, 3)), [[0.1, 0.2]])
+    args = (X0, np.array([1.0, 2.0]), np.ones((2, 3)), np.array([[0.1, 0.2]]))
     for g, w in zip(second(*args), step.mapaccum(2)(*args)):
         _close(g, w)
     # Another driver template is another library.
@@ -284,7 +284,7 @@ def test_model_rollout_is_generated_as_the_driver_loop(model, tmp_path):
     out = load_functions(fns, name="quad", backend="compiled", cache_dir=tmp_path)
     (src,) = tmp_path.glob("quad_*.c")
     text = src.read_text()
-    assert "symquad driver loop rollout" in text and "mapaccum" not in text
+    assert "symquad driver loop rollout" in text and "rollout_acc" not in text  # no mapaccum code
     rng = np.random.default_rng(23)
     x0, U, _ = _plant_inputs(model, rng, 8)
     _close(out["rollout"](x0, U, model.p0, 1e-3), roll(x0, U, model.p0, 1e-3))

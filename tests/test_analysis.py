@@ -1,0 +1,44 @@
+"""Tests of symquad.analysis: the hover analysis against hand-derived results."""
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from symquad import build_model, presets
+from symquad.analysis import analyze_hover
+from symquad.errors import ParameterError
+from symquad.loops import PIDGains
+
+
+@pytest.mark.parametrize("name", presets.names())
+def test_hover_analysis_matches_hand_results(name):
+    p = presets.get(name)
+    h = analyze_hover(build_model(p))
+    # Open loop at hover: three drag poles at -kd/m, nine integrators at 0.
+    eig = np.sort(h.eigenvalues.real)
+    assert_allclose(eig[:3], -p.kd / p.mass, atol=1e-12)
+    assert_allclose(eig[3:], 0.0, atol=1e-9)
+    assert h.controllability.rank == 12
+    assert h.observability_attitude.rank == 6
+    s = 0.7j
+    for axis, inertia in (("roll", p.Ixx), ("pitch", p.Iyy), ("yaw", p.Izz)):
+        G = h.channels[axis]
+        assert complex(G(s)) == pytest.approx(1 / (inertia * s**2), rel=1e-9)
+        la = h.loops[axis]
+        # The controller scales by the same inertia, so the margins are the double integrator's.
+        assert la.gain_margin == pytest.approx(5.5 / (4 * 3), rel=1e-6)
+        assert_allclose(np.sort_complex(la.poles), np.sort_complex(np.roots([1, 4, 3, 5.5])), atol=1e-8)
+        gm_s, pm_s = h.sampled[axis]
+        assert gm_s == pytest.approx(la.gain_margin, rel=0.02) and pm_s < la.phase_margin
+
+
+def test_custom_gains_and_errors():
+    m = build_model()
+    h = analyze_hover(m, gains=PIDGains(6.0, 10.0, 2.0), period=0.01)
+    assert h.loops["roll"].gain_margin == pytest.approx(2.0 / 60.0, rel=1e-6)
+    with pytest.raises(ParameterError, match="period"):
+        analyze_hover(m, period=0.0)
+    with pytest.raises(ParameterError, match="gains"):
+        analyze_hover(m, gains=(4, 3, 5.5))
+    with pytest.raises(ParameterError, match="model"):
+        analyze_hover(presets.gibiansky())

@@ -1,0 +1,69 @@
+"""Tests of the full report: collect_report's physics, the rendered files, and `symquad report`."""
+
+import json
+import re
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from symquad import presets
+from symquad.analysis import collect_report
+from symquad.cli import main
+from symquad.errors import ParameterError
+from symquad.linexport import linear_from_json
+from symquad.report import write_report
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    return collect_report(presets.gibiansky(), seed=1, backend="auto",
+                          cache_dir=tmp_path_factory.mktemp("cache"))
+
+
+def test_report_data_physics(data):
+    p = presets.gibiansky()
+    # PD under a constant torque: tau / (Ixx Kp), by hand; a working integrator removes it.
+    assert data.disturbance_torque / (p.Ixx * 3.0) == pytest.approx(data.pd_offset)
+    assert data.disturbance["PD"]["phi"][-1] == pytest.approx(data.pd_offset, rel=2e-3)
+    assert abs(data.disturbance["PID, none"]["phi"][-1]) < 0.01 * data.pd_offset
+    assert abs(data.disturbance["PID, clamp"]["phi"][-1]) < 0.01 * data.pd_offset
+    # The paper's reset keeps the integrator near zero: most of the PD's offset stays.
+    assert data.disturbance["PID, reset (paper)"]["phi"][-1] > 0.5 * data.pd_offset
+    # The kick settles and every run stayed finite.
+    assert data.kick.ok and np.abs(data.kick.stack(["phi", "theta"])[-1]).max() < 1e-2
+    for r in (*data.disturbance.values(), *data.antiwindup.values()):
+        assert r.ok and np.all(np.isfinite(r.states))
+    # Saturation: clamping the integrator reduces the overshoot of the unprotected PID.
+    def overshoot(r):
+        psi = r["psi"]
+        i0 = np.argmax(np.abs(psi))
+        return -psi[i0:].min() if psi[i0] > 0 else psi[i0:].max()
+    assert overshoot(data.antiwindup["clamp"]) < 0.9 * overshoot(data.antiwindup["none"])
+
+
+def test_written_report(data, tmp_path):
+    path = write_report(data, tmp_path / "out")
+    text = path.read_text()
+    for fig in re.findall(r"\]\((figures/[^)]+)\)", text):
+        assert (path.parent / fig).stat().st_size > 5000, fig
+    assert len(re.findall(r"\]\((figures/[^)]+)\)", text)) == 6
+    la = data.hover.loops["roll"]
+    assert f"| roll | {la.gain_margin:.3f} | {la.phase_margin:.1f} |" in text
+    assert "639.34" in text
+    sys = linear_from_json((path.parent / "hover_linear.json").read_text())
+    assert_allclose(sys.A, data.hover.linear.A, rtol=0, atol=0)
+    header = next(l for l in (path.parent / "kick.csv").read_text().splitlines() if not l.startswith("#"))
+    assert "phi" in header and "rad" in header
+    with pytest.raises(ParameterError, match="ReportData"):
+        write_report({"hover": None}, tmp_path)
+
+
+def test_cli_report(tmp_path, capsys):
+    out = tmp_path / "rep"
+    assert main(["report", "--preset", "x450", "--out", str(out), "--backend", "casadi"]) == 0
+    assert "x450" in (out / "report.md").read_text()
+    assert "report.md" in capsys.readouterr().out
+    assert main(["report", "--out", str(out), "--params", str(tmp_path / "missing.toml")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("symquad: error:") and err.count("\n") == 1
