@@ -177,7 +177,8 @@ class _RawCall:
             raise RuntimeError("generated function failed")
 
 
-def run(duration: float, dt: float, repeats: int, cache_dir: str | None, work: Path) -> dict:
+def run(duration: float, dt: float, repeats: int, cache_dir: str | None, work: Path,
+        rounds: int = 3) -> dict:
     model = build_model(presets.get(presets.DEFAULT))
     p0 = model.p0
     n = int(round(duration / dt))
@@ -217,29 +218,35 @@ def run(duration: float, dt: float, repeats: int, cache_dir: str | None, work: P
     raw_f = _RawCall(str(lib_path), "f", [xs, us, p0], [xd_raw])
 
     f_number = 2000
-    rows = {}
-    rows["compiled (casadi.external, DM in/out)"] = (
-        _median_time(lambda: comp["f"](xsd, usd, pd), repeats, f_number),
-        _median_time(lambda: comp["rollout"](x0d, Ud, pd, dtd), repeats))
-    rows["compiled (casadi.external, numpy in/out)"] = (
-        _median_time(lambda: np.asarray(comp["f"](xs, us, p0)), repeats, f_number),
-        _median_time(lambda: np.asarray(comp["rollout"](x0, U, p0, dt)), repeats))
-    rows["compiled (same .so via ctypes, no conversions)"] = (
-        _median_time(raw_f, repeats, f_number), _median_time(raw_roll, repeats))
-    rows["compiled loop (generated driver via ctypes)"] = (
-        None, _median_time(lambda: loop(x0, U, p0, dt), repeats))
-    rows["compiled mapaccum (CasADi's generated code, casadi.external, DM in/out)"] = (
-        None, _median_time(lambda: mapacc(x0d, Ud, pd, dtd), repeats))
-    rows["CasADi VM (in-process, DM in/out)"] = (
-        _median_time(lambda: vm["f"](xsd, usd, pd), repeats, f_number),
-        _median_time(lambda: vm["rollout"](x0d, Ud, pd, dtd), repeats))
     np_repeats = max(1, min(repeats, 3))
-    rows["numpy (Python RK4 loop)"] = (
-        _median_time(lambda: numpy_f(xs, us, p0), repeats, f_number),
-        _median_time(lambda: numpy_rollout(x0, U, p0, dt), np_repeats))
-    rows["hand-written C (ctypes, yardstick)"] = (
-        _median_time(lambda: hand.hand_f(*f_ptrs), repeats, f_number),
-        _median_time(lambda: hand.hand_rollout(*roll_ptrs), repeats))
+    # (f evaluation, rollout) per row; None: not applicable. Fast rollouts are measured in
+    # `rounds` interleaved rounds, keeping each row's best median (the machine is shared).
+    cases = {
+        "compiled (casadi.external, DM in/out)": (lambda: comp["f"](xsd, usd, pd),
+                                                  lambda: comp["rollout"](x0d, Ud, pd, dtd)),
+        "compiled (casadi.external, numpy in/out)": (lambda: np.asarray(comp["f"](xs, us, p0)),
+                                                     lambda: np.asarray(comp["rollout"](x0, U, p0, dt))),
+        "compiled (same .so via ctypes, no conversions)": (raw_f, raw_roll),
+        "compiled loop (generated driver via ctypes)": (None, lambda: loop(x0, U, p0, dt)),
+        "compiled mapaccum (CasADi's generated code, casadi.external, DM in/out)": (
+            None, lambda: mapacc(x0d, Ud, pd, dtd)),
+        "CasADi VM (in-process, DM in/out)": (lambda: vm["f"](xsd, usd, pd),
+                                              lambda: vm["rollout"](x0d, Ud, pd, dtd)),
+        "numpy (Python RK4 loop)": (lambda: numpy_f(xs, us, p0), lambda: numpy_rollout(x0, U, p0, dt)),
+        "hand-written C (ctypes, yardstick)": (lambda: hand.hand_f(*f_ptrs),
+                                               lambda: hand.hand_rollout(*roll_ptrs)),
+    }
+    rows = {}
+    for rnd in range(rounds):
+        for name, (f_call, roll_call) in cases.items():
+            if name.startswith("numpy") and rnd:
+                continue
+            tf = None if f_call is None else _median_time(f_call, repeats, f_number)
+            tr = _median_time(roll_call, np_repeats if name.startswith("numpy") else repeats)
+            if name in rows:
+                old_f, old_r = rows[name]
+                tf, tr = (None if tf is None else min(tf, old_f)), min(tr, old_r)
+            rows[name] = (tf, tr)
 
     # Agreement of the final states (the yardstick computes the same model).
     finals = {
@@ -252,7 +259,7 @@ def run(duration: float, dt: float, repeats: int, cache_dir: str | None, work: P
     }
     ref = finals["compiled"]
     diffs = {k: float(np.max(np.abs(v - ref) / np.maximum(1.0, np.abs(ref)))) for k, v in finals.items()}
-    return {"rows": rows, "n": n, "dt": dt, "repeats": repeats, "build_s": build_s, "diffs": diffs,
+    return {"rows": rows, "n": n, "dt": dt, "repeats": repeats, "rounds": rounds, "build_s": build_s, "diffs": diffs,
             "compiler": " ".join(resolve_compiler()), "flags": " ".join(DEFAULT_FLAGS + LINK_FLAGS)}
 
 
@@ -268,7 +275,8 @@ def format_report(res: dict, argv_text: str) -> str:
         f"Machine: {platform.machine()}, {platform.processor() or platform.platform()}, Python "
         f"{platform.python_version()}, casadi {ca.__version__}; compiler `{res['compiler']}` "
         f"`{res['flags']}`. Rollout: {res['n']} RK4 steps of {res['dt']:g} s (gibiansky preset). "
-        f"Median of {res['repeats']} repeats (numpy rollout: {max(1, min(res['repeats'], 3))}); "
+        f"Best of {res['rounds']} interleaved rounds of the median of {res['repeats']} repeats (numpy "
+        f"rollout: one round of {max(1, min(res['repeats'], 3))}); "
         "f: mean of 2000 calls per repeat. First build of the library (generate + compile, "
         f"or cache hit): {res['build_s']:.2f} s.",
         "",
@@ -320,13 +328,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=10.0, help="rollout length [s] (default 10)")
     parser.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s] (default 0.001)")
     parser.add_argument("--repeats", type=int, default=15, help="repeats per measurement (default 15)")
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds, best kept (default 3)")
     parser.add_argument("--cache-dir", default=None, help="codegen cache folder (default: a temporary one)")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="symquad_bench_") as tmp:
         cache = args.cache_dir or str(Path(tmp) / "cache")
-        res = run(args.duration, args.dt, args.repeats, cache, Path(tmp))
+        res = run(args.duration, args.dt, args.repeats, cache, Path(tmp), args.rounds)
     argv_text = " ".join(sys.argv[1:] if argv is None else argv)
     text = format_report(res, argv_text)
     (out / "bench_codegen.md").write_text(text)

@@ -21,6 +21,9 @@ from .errors import CodegenError, ParameterError, SimulationError, SymquadError,
 from .model import INPUT_LABELS, STATE_LABELS, STATE_UNITS, QuadModel, build_model, dynamics
 from .trim import OperatingPoint, hover_trim, trim
 from .controller import ANTIWINDUP, PAPER_GAINS, PIDController, pid_controller
+from .gains import PIDGains, paper_gains
+from .loops import LoopAnalysis, analyze_loop, root_locus, sampled_margins
+from .analysis import HoverAnalysis, ReportData, analyze_hover, collect_report
 from .results import SimResult, load_result
 from .simulate import ClosedLoop, closed_loop, simulate
 from .scenarios import SCENARIOS, Scenario, compare_pd_pid, make_scenario, pd_offset, run_scenario
@@ -89,6 +92,16 @@ __all__ = [
     "INPUT_LABELS",
     "ANTIWINDUP",
     "PAPER_GAINS",
+    "PIDGains",
+    "paper_gains",
+    "LoopAnalysis",
+    "analyze_loop",
+    "root_locus",
+    "sampled_margins",
+    "HoverAnalysis",
+    "analyze_hover",
+    "ReportData",
+    "collect_report",
     "PIDController",
     "pid_controller",
     "SimResult",

@@ -15,11 +15,12 @@ import control
 import numpy as np
 
 from . import presets
-from ._checks import as_positive
+from ._checks import as_positive, as_vector
 from .controller import pid_controller
 from .errors import ParameterError
 from .linear import RankReport, channels, controllability, eigenvalues, linearize, observability
-from .loops import LoopAnalysis, PIDGains, analyze_loop, paper_gains, sampled_margins
+from .gains import PIDGains, paper_gains
+from .loops import LoopAnalysis, analyze_loop, sampled_margins
 from .model import QuadModel, build_model
 from .scenarios import run_scenario
 from .simulate import simulate
@@ -79,8 +80,8 @@ def analyze_hover(model: QuadModel, gains: PIDGains | None = None, period: float
     Parameters
     ----------
     model : QuadModel
-    gains : PIDGains, optional
-        Attitude PID gains; the paper's (Kd 4, Kp 3, Ki 5.5) by default.
+    gains : PIDGains or 3 floats, optional
+        Attitude PID gains ``(Kd, Kp, Ki)``; the paper's (4, 3, 5.5) by default.
     period : float
         Controller period [s] for the sampled-loop margins (the paper's 5 ms by default).
     position : sequence of 3 floats
@@ -104,9 +105,10 @@ def analyze_hover(model: QuadModel, gains: PIDGains | None = None, period: float
     """
     if not isinstance(model, QuadModel):
         raise ParameterError(f"model must be a QuadModel, got {type(model).__name__}")
-    gains = paper_gains() if gains is None else gains
-    if not isinstance(gains, PIDGains):
-        raise ParameterError(f"gains must be PIDGains, got {type(gains).__name__}")
+    if gains is None:
+        gains = paper_gains()
+    elif not isinstance(gains, PIDGains):
+        gains = PIDGains(*as_vector("gains", gains, 3))
     period = as_positive("period", period, "s")
     op = hover_trim(model, position=position)
     lin = linearize(model, op)
@@ -181,7 +183,7 @@ def collect_report(params=None, *, seed: int = 1, backend: str = "auto", cache_d
     """
     params = presets.get(presets.DEFAULT) if params is None else params
     gains = paper_gains()
-    g = (gains.kd, gains.kp, gains.ki)
+    g = tuple(gains)
     model = build_model(params)
     hover = analyze_hover(model, gains=gains, period=period)
     kick = run_scenario("kick", params, seed=seed, backend=backend, cache_dir=cache_dir, gains=g,

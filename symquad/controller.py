@@ -50,6 +50,7 @@ from ._checks import as_choice, as_float, as_positive, as_vector
 from .allocation import allocation_matrix, mixer_matrix
 from .errors import ParameterError
 from .frames import euler_rate_matrix_inv
+from .gains import paper_gains
 from .model import N_STATES
 from .params import N_ROTORS, QuadParams
 
@@ -67,7 +68,7 @@ __all__ = [
 #: The selectable anti-windup strategies.
 ANTIWINDUP: tuple[str, ...] = ("none", "reset", "clamp", "back-calculation")
 #: The paper's gains ``(Kd, Kp, Ki)`` [1/s, 1/s^2, 1/s^3].
-PAPER_GAINS: tuple[float, float, float] = (4.0, 3.0, 5.5)
+PAPER_GAINS: tuple[float, float, float] = tuple(paper_gains())  # type: ignore[assignment]
 #: The controller's integrator states: attitude error integrals [rad s], altitude [m s].
 CONTROLLER_STATE_LABELS: tuple[str, ...] = ("xi_phi", "xi_theta", "xi_psi", "xi_z")
 #: The setpoint vector ``r``: roll, pitch, yaw [rad] and altitude [m].

@@ -23,57 +23,12 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from ._checks import as_float, as_positive
+from ._checks import as_positive
 from .errors import ParameterError
+from .gains import PIDGains, paper_gains
 
 __all__ = ["PIDGains", "paper_gains", "LoopAnalysis", "pid_transfer_function", "analyze_loop",
            "root_locus", "sampled_margins"]
-
-
-@dataclass(frozen=True)
-class PIDGains:
-    """Gains of the paper's attitude PID, normalised by the inertia (eq. 24, 28).
-
-    Parameters
-    ----------
-    kd : float
-        Derivative gain [1/s], >= 0.
-    kp : float
-        Proportional gain [1/s^2], >= 0.
-    ki : float
-        Integral gain [1/s^3], >= 0 (0 gives the paper's PD controller).
-
-    Raises
-    ------
-    ParameterError
-        If a gain is negative or not finite.
-
-    Examples
-    --------
-    >>> PIDGains(4.0, 3.0, 5.5).ki
-    5.5
-    """
-
-    kd: float
-    kp: float
-    ki: float
-
-    def __post_init__(self) -> None:
-        for name in ("kd", "kp", "ki"):
-            v = as_float(name, getattr(self, name), "gain")
-            if v < 0:
-                raise ParameterError(f"{name} must be >= 0, got {v!r}")
-            object.__setattr__(self, name, v)
-
-    @property
-    def characteristic_polynomial(self) -> np.ndarray:
-        """Coefficients of ``s^3 + kd s^2 + kp s + ki``, highest power first."""
-        return np.array([1.0, self.kd, self.kp, self.ki])
-
-
-def paper_gains() -> PIDGains:
-    """The gains of the paper's published code: Kd = 4, Kp = 3, Ki = 5.5."""
-    return PIDGains(kd=4.0, kp=3.0, ki=5.5)
 
 
 def pid_transfer_function(gains: PIDGains, inertia: float = 1.0, tau: float | None = None) -> control.TransferFunction:

@@ -38,7 +38,8 @@ def test_custom_gains_and_errors():
     assert h.loops["roll"].gain_margin == pytest.approx(2.0 / 60.0, rel=1e-6)
     with pytest.raises(ParameterError, match="period"):
         analyze_hover(m, period=0.0)
+    assert analyze_hover(m, gains=(6.0, 10.0, 2.0)).loops["yaw"].gain_margin == pytest.approx(2.0 / 60.0, rel=1e-6)
     with pytest.raises(ParameterError, match="gains"):
-        analyze_hover(m, gains=(4, 3, 5.5))
+        analyze_hover(m, gains=(4, 3))
     with pytest.raises(ParameterError, match="model"):
         analyze_hover(presets.gibiansky())

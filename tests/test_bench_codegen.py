@@ -21,14 +21,18 @@ def _load():
 def test_benchmark_writes_its_table(tmp_path, capsys):
     bench = _load()
     assert bench.main(["--out", str(tmp_path), "--duration", "0.02", "--repeats", "2",
-                       "--cache-dir", str(tmp_path / "cache")]) == 0
+                       "--rounds", "1", "--cache-dir", str(tmp_path / "cache")]) == 0
     text = (tmp_path / "bench_codegen.md").read_text()
-    for row in ("compiled (casadi.external, DM in/out)", "CasADi VM", "numpy", "hand-written C"):
+    for row in ("compiled (casadi.external, DM in/out)", "compiled loop (generated driver via ctypes)",
+                "CasADi VM", "numpy", "hand-written C"):
         assert row in text
     assert "Targets" in text and "rollout / hand C" in text
     # The hand C yardstick and the numpy model compute the same model as the generated code.
     agree = [float(v) for v in re.findall(r"(?:vm|numpy|hand C) ([0-9.]+e[+-][0-9]+)", text)]
     assert len(agree) == 3 and max(agree) < 1e-12
+    # The generated driver loop and CasADi's mapaccum code give the compiled rollout's states.
+    same = [float(v) for v in re.findall(r"(?:loop|mapaccum) ([0-9.]+e[+-][0-9]+)", text)]
+    assert len(same) == 2 and max(same) < 1e-12
 
 
 def test_numpy_model_matches_symquad():
