@@ -310,7 +310,7 @@ def format_report(res: dict, argv_text: str) -> str:
         "yardstick. The driver loop removes mapaccum's plumbing (inputs repeated per step, copies "
         "between its nested levels) and the generated step has its common subexpressions merged "
         "(ca.cse: the rotor forces once per RK4 step, as in the hand loop); what remains is the "
-        "generated expression form (more divisions and a tan where the hand code shares st/ct) and, "
+        "generated expression form (e.g. more divisions than the hand-simplified code) and, "
         "for casadi.external, the allocation of the 12 x N output. With numpy "
         "arguments to casadi.external CasADi's numpy/DM conversion dominates.",
         "",

@@ -194,6 +194,9 @@ int ${p}_loop(const casadi_real* x0, const casadi_real* const* in, const int* pe
 def _check_step(step: Any) -> ca.Function:
     if not isinstance(step, ca.Function):
         raise ParameterError(f"step must be a casadi.Function, got {type(step).__name__}")
+    if step.class_name() == "External":
+        raise ParameterError(f"step must be an in-process Function (SX or MX) to generate C from, "
+                             f"got the compiled External {step.name()!r}")
     if step.n_in() < 1 or step.n_out() < 1:
         raise ParameterError(f"step must have at least one input and one output (the state), "
                              f"got {step.n_in()} and {step.n_out()}")
@@ -243,6 +246,15 @@ class LoopFunction(ca.Function):
     def __init__(self, function: ca.Function, step: ca.Function, n: int, per_step: tuple[bool, ...]):
         ca.Function.__init__(self, function)
         self.step, self.n, self.per_step = step, n, per_step
+
+    def __reduce__(self):  # pickle keeps the loop's description
+        return (LoopFunction, (ca.Function(self), self.step, self.n, self.per_step))
+
+    def __copy__(self) -> "LoopFunction":
+        return LoopFunction(self, self.step, self.n, self.per_step)
+
+    def __deepcopy__(self, memo=None) -> "LoopFunction":  # CasADi Functions are immutable
+        return self.__copy__()
 
     def c_sources(self, step_symbol: str | None = None) -> tuple[list[ca.Function], str, str]:
         """What code generation adds for this Function.

@@ -42,6 +42,7 @@ from .controller import (CONTROLLER_STATE_LABELS, N_C, N_XI, SETPOINT_LABELS, PI
                          control_law)
 from .allocation import VIRTUAL_INPUT_LABELS, VIRTUAL_INPUT_UNITS
 from .codegen import load_functions
+from .fastloop import loop_function
 from .errors import ParameterError
 from .integrate import rk4
 from .model import INPUT_LABELS, INPUT_UNITS, N_INPUTS, N_PARAMS, N_STATES, STATE_LABELS, STATE_UNITS, \
@@ -86,8 +87,9 @@ def closed_loop_functions(antiwindup: str, n_substeps: int = 1, chunk: int = 100
     -------
     dict
         ``cl_step(xa, r, d, p, c) -> (xa_next, w, v_cmd)`` and
-        ``cl_rollout`` (its ``mapaccum`` over ``chunk`` periods: ``r`` and ``d`` have one
-        column per period, the outputs one column per period).
+        ``cl_rollout`` (``chunk`` periods of it, a :func:`symquad.fastloop.loop_function`:
+        ``r`` and ``d`` have one column per period, ``p`` and ``c`` are held, the outputs
+        have one column per period).
 
     Examples
     --------
@@ -113,9 +115,9 @@ def closed_loop_functions(antiwindup: str, n_substeps: int = 1, chunk: int = 100
     outs = ca.cse([ca.vertcat(x_next, law["xi_next"]), w, law["v_cmd"]])
     names_out = ["xa_next", "w", "v_cmd"]
     step = ca.Function("cl_step", [xa, r, d, p, c], outs, ["xa", "r", "d", "p", "c"], names_out)
-    acc = step.mapaccum(chunk)  # CasADi names (and nests) a long mapaccum itself: wrap it
-    ins = [ca.MX.sym(n, *acc.size_in(i)) for i, n in enumerate(acc.name_in())]
-    rollout = ca.Function("cl_rollout", ins, acc(*ins), acc.name_in(), names_out)
+    # In process this is a mapaccum; compiled it becomes symquad's generated driver loop.
+    rollout = loop_function(step, chunk, name="cl_rollout", per_step=[True, True, False, False],
+                            names_in=["xa", "r", "d", "p", "c"], names_out=names_out)
     return {"cl_step": step, "cl_rollout": rollout}
 
 
@@ -244,13 +246,13 @@ class ClosedLoop:
         n_pad = -(-n // chunk) * chunk
         refs_p = np.ascontiguousarray(np.vstack([refs[:n], np.repeat(refs[n - 1:n], n_pad - n, axis=0)]))
         dist_p = np.ascontiguousarray(np.vstack([dist[:n], np.repeat(dist[n - 1:n], n_pad - n, axis=0)]))
-        p_rep = np.ascontiguousarray(np.tile(p, (chunk, 1)))
-        c_rep = np.ascontiguousarray(np.tile(c, (chunk, 1)))
+        p = np.ascontiguousarray(p, dtype=float)
+        c = np.ascontiguousarray(c, dtype=float)
         outs = [np.empty((n_pad, roll.size1_out(i))) for i in range(roll.n_out())]
         state = np.ascontiguousarray(xa0, dtype=float)
         buf, evaluate = roll.buffer()
-        buf.set_arg(3, memoryview(p_rep))
-        buf.set_arg(4, memoryview(c_rep))
+        buf.set_arg(3, memoryview(p))
+        buf.set_arg(4, memoryview(c))
         for start in range(0, n, chunk):
             sl = slice(start, start + chunk)
             buf.set_arg(0, memoryview(state))

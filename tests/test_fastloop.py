@@ -179,6 +179,15 @@ def test_bad_steps_are_refused_before_compiling(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_an_external_step_is_refused(tmp_path):
+    x = ca.SX.sym("x")
+    ext = compile_functions([ca.Function("s", [x], [2 * x], ["x"], ["x_next"])], name="ext",
+                            cache_dir=tmp_path / "ext")["s"]
+    with pytest.raises(ParameterError, match="in-process Function.*External 's'"):
+        compile_loop(ext, name="again", cache_dir=tmp_path / "loop")
+    assert not (tmp_path / "loop").exists()
+
+
 # ----- cache ------------------------------------------------------------------------
 def _logging_cc(tmp_path: Path) -> tuple[str, Path]:
     log = tmp_path / "cc.log"
@@ -298,3 +307,16 @@ def test_loop_function_bad_arguments():
         loop_function(step, 0)
     with pytest.raises(ParameterError, match="names_in/names_out"):
         loop_function(step, 3, names_in=["a", "a", "b", "c"])
+
+
+def test_loop_function_survives_pickle_and_copy():
+    import copy
+    import pickle
+
+    step = _toy_step()
+    roll = loop_function(step, 4, per_step=[False, True, False])
+    args = [np.eye(2), np.array([0.5, -1.0]), np.ones((2, 12)), 0.3]
+    for other in (pickle.loads(pickle.dumps(roll)), copy.deepcopy(roll), copy.copy(roll)):
+        assert isinstance(other, LoopFunction) and other.per_step == (False, True, False) and other.n == 4
+        for g, w in zip(other(*args), roll(*args)):
+            np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
