@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any, Callable
 
 import casadi as ca
@@ -207,7 +208,11 @@ class PIDController:
     function: ca.Function = field(repr=False, compare=False)
 
     def vector(self) -> np.ndarray:
-        """The numeric controller vector ``c``, order :data:`CONTROL_VECTOR_LABELS`."""
+        """The numeric controller vector ``c``, order :data:`CONTROL_VECTOR_LABELS` (a copy)."""
+        return self._vector.copy()
+
+    @cached_property
+    def _vector(self) -> np.ndarray:
         p = self.params
         head = [*self.gains, self.period, self.reset_threshold, self.tracking_time,
                 float(self.altitude_hold), *self.altitude_gains, self.tilt_min,

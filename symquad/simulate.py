@@ -127,13 +127,13 @@ def _load(functions: dict[str, ca.Function], backend: str, name: str, cache_dir)
     return load_functions(list(functions.values()), name=name, backend=backend, cache_dir=cache_dir)
 
 
-def _time_function(name: str, fun: Any) -> Callable[[float], np.ndarray] | None:
+def _sample(name: str, fun: Any, times: np.ndarray, unit: str) -> np.ndarray:
+    """A disturbance (None, 3 constants, or a function of time) sampled at ``times``: (N, 3)."""
     if fun is None:
-        return None
-    if callable(fun):
-        return fun
-    const = as_vector(name, fun, 3)
-    return lambda t: const
+        return np.zeros((len(times), 3))
+    if not callable(fun):
+        return np.tile(as_vector(name, fun, 3, unit), (len(times), 1))
+    return np.array([as_vector(f"{name}(t)", fun(float(t)), 3, unit) for t in times])
 
 
 @dataclass(frozen=True, eq=False)
@@ -204,17 +204,11 @@ class ClosedLoop:
         if abs(x0v[7]) >= theta_limit:
             raise ParameterError(f"x0 has |theta| = {abs(x0v[7]):.4g} rad, at or beyond theta_limit "
                                  f"{theta_limit:.4g} rad")
-        fx, tx = _time_function("force", force), _time_function("torque", torque)
         period = self.controller.period
         n = max(1, int(math.ceil(t_final / period - 1e-9)))
         times = period * np.arange(n + 1)
         refs = self.controller.setpoints(times, z0=float(x0v[2]))
-        dist = np.zeros((n + 1, 6))
-        for i, t in enumerate(times):
-            if fx is not None:
-                dist[i, :3] = as_vector("force(t)", fx(float(t)), 3, "N")
-            if tx is not None:
-                dist[i, 3:] = as_vector("torque(t)", tx(float(t)), 3, "N m")
+        dist = np.hstack([_sample("force", force, times, "N"), _sample("torque", torque, times, "N m")])
         p = self.model.p0
         c = self.controller.vector()
         xa0 = np.concatenate([x0v, xi0v])
