@@ -224,15 +224,15 @@ def run(t_final: float = 10.0, dt: float = 1e-3, repeats: int = 7, numpy_repeats
         def kernel(fn):
             refs = np.ascontiguousarray(np.tile(r, (n, 1)))
             dist = np.zeros((n, 6))
-            p_rep = np.ascontiguousarray(np.tile(p, (chunk, 1)))
-            c_rep = np.ascontiguousarray(np.tile(c, (chunk, 1)))
+            p_held = np.ascontiguousarray(p, dtype=float)  # p and c are held over the chunk
+            c_held = np.ascontiguousarray(c, dtype=float)
             xa0 = np.concatenate([x0, np.zeros(4)])
             outs = [np.empty((n, fn.size1_out(i))) for i in range(fn.n_out())]
             buf, ev = fn.buffer()
-            buf.set_arg(3, memoryview(p_rep))
-            buf.set_arg(4, memoryview(c_rep))
+            buf.set_arg(3, memoryview(p_held))
+            buf.set_arg(4, memoryview(c_held))
 
-            def go(_keep=(p_rep, c_rep)):  # the buffer holds raw pointers: keep the arrays alive
+            def go(_keep=(p_held, c_held)):  # the buffer holds raw pointers: keep the arrays alive
                 state = xa0
                 for s in range(0, n, chunk):
                     sl = slice(s, s + chunk)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import stat
 import subprocess
 import sys
 import textwrap
@@ -13,6 +12,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
+
+from compiler_log import calls, logging_cc
 
 from symquad import build_model, presets
 from symquad.cli import main as cli_main
@@ -153,17 +154,6 @@ def test_baked_and_runtime_parameter_builds_agree(built, samples, model, name):
 
 
 # ----- cache --------------------------------------------------------------------------
-def _logging_cc(tmp_path: Path) -> tuple[str, Path]:
-    log = tmp_path / "cc.log"
-    script = tmp_path / "logcc.sh"
-    real = resolve_compiler(None if "CC" not in os.environ else os.environ["CC"])[0]
-    script.write_text(f'#!/bin/sh\necho "$@" >> "{log}"\nexec "{real}" "$@"\n')
-    script.chmod(script.stat().st_mode | stat.S_IEXEC)
-    return str(script), log
-
-
-def _calls(log: Path) -> int:
-    return len(log.read_text().splitlines()) if log.exists() else 0
 
 
 def _small_functions():
@@ -174,18 +164,18 @@ def _small_functions():
 
 
 def test_second_load_hits_the_cache_without_running_the_compiler(tmp_path, monkeypatch):
-    cc, log = _logging_cc(tmp_path)
+    cc, log = logging_cc(tmp_path)
     monkeypatch.setenv("CC", cc)
     cache = tmp_path / "cache"
     first = compile_functions(_small_functions(), name="small", cache_dir=cache)
-    assert _calls(log) == 1
+    assert calls(log) == 1
     second = compile_functions(_small_functions(), name="small", cache_dir=cache)
-    assert _calls(log) == 1
+    assert calls(log) == 1
     assert float(second["h"]([1, 2, 3])) == 14.0
     np.testing.assert_allclose(np.asarray(first["g"]([0.5, 1, 2], 3.0)).ravel(), 3 * np.sin([0.5, 1, 2]))
     # Other flags are another library.
     compile_functions(_small_functions(), name="small", cache_dir=cache, flags=["-O1", "-fPIC", "-shared"])
-    assert _calls(log) == 2
+    assert calls(log) == 2
     assert len(list(cache.glob("small_*.so"))) == 2
 
 
@@ -206,7 +196,7 @@ def _spawn(cache: Path, env: dict) -> subprocess.Popen:
 
 
 def test_truncated_cached_library_is_rebuilt(tmp_path, monkeypatch):
-    cc, log = _logging_cc(tmp_path)
+    cc, log = logging_cc(tmp_path)
     env = dict(os.environ, CC=cc)
     cache = tmp_path / "cache"
     proc = _spawn(cache, env)  # built in another process, so this one never mapped the file
@@ -217,7 +207,7 @@ def test_truncated_cached_library_is_rebuilt(tmp_path, monkeypatch):
     lib.write_bytes(data[: len(data) // 3])
     monkeypatch.setenv("CC", cc)
     fns = compile_functions(_small_functions(), name="small", cache_dir=cache)
-    assert _calls(log) == 2
+    assert calls(log) == 2
     assert float(fns["h"]([1, 2, 3])) == 14.0
     assert lib.read_bytes() != data[: len(data) // 3]
 
@@ -225,7 +215,7 @@ def test_truncated_cached_library_is_rebuilt(tmp_path, monkeypatch):
 def test_cached_library_that_fails_to_load_is_rebuilt(tmp_path, monkeypatch):
     import hashlib
 
-    cc, log = _logging_cc(tmp_path)
+    cc, log = logging_cc(tmp_path)
     monkeypatch.setenv("CC", cc)
     cache = tmp_path / "cache"
     lib = compile_library(_small_functions(), name="small", cache_dir=cache)  # built, not loaded
@@ -233,12 +223,12 @@ def test_cached_library_that_fails_to_load_is_rebuilt(tmp_path, monkeypatch):
     lib.write_bytes(garbage)  # the recorded checksum now matches garbage: only loading can tell
     Path(str(lib) + ".sha256").write_text(hashlib.sha256(garbage).hexdigest())
     fns = compile_functions(_small_functions(), name="small", cache_dir=cache)
-    assert _calls(log) == 2
+    assert calls(log) == 2
     assert float(fns["h"]([0, 0, 2])) == 4.0
 
 
 def test_two_concurrent_builds_both_succeed_and_leave_one_library(tmp_path):
-    cc, log = _logging_cc(tmp_path)
+    cc, log = logging_cc(tmp_path)
     env = dict(os.environ, CC=cc)
     cache = tmp_path / "cache"
     procs = [_spawn(cache, env) for _ in range(2)]
@@ -248,11 +238,11 @@ def test_two_concurrent_builds_both_succeed_and_leave_one_library(tmp_path):
         assert out.strip() == "14.0"
     libs = list(cache.glob("small_*.so"))
     assert len(libs) == 1
-    assert _calls(log) == 1  # the second process waited on the lock and found the library
+    assert calls(log) == 1  # the second process waited on the lock and found the library
     leftovers = [p.name for p in cache.iterdir() if p.name.startswith(".")]
     assert leftovers == []
     fns = compile_functions(_small_functions(), name="small", cache_dir=cache, compiler=cc)
-    assert _calls(log) == 1 and float(fns["h"]([1, 1, 1])) == 3.0
+    assert calls(log) == 1 and float(fns["h"]([1, 1, 1])) == 3.0
 
 
 # ----- backends and failures ------------------------------------------------------------

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import itertools
 import os
-import stat
 import subprocess
 import sys
 from pathlib import Path
@@ -12,6 +11,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
+
+from compiler_log import calls, logging_cc
 
 from symquad import build_model, presets
 from symquad import fastloop
@@ -189,28 +190,17 @@ def test_an_external_step_is_refused(tmp_path):
 
 
 # ----- cache ------------------------------------------------------------------------
-def _logging_cc(tmp_path: Path) -> tuple[str, Path]:
-    log = tmp_path / "cc.log"
-    script = tmp_path / "logcc.sh"
-    real = resolve_compiler(None if "CC" not in os.environ else os.environ["CC"])[0]
-    script.write_text(f'#!/bin/sh\necho "$@" >> "{log}"\nexec "{real}" "$@"\n')
-    script.chmod(script.stat().st_mode | stat.S_IEXEC)
-    return str(script), log
-
-
-def _calls(log: Path) -> int:
-    return len(log.read_text().splitlines()) if log.exists() else 0
 
 
 def test_second_compile_hits_the_cache_and_the_template_is_hashed(tmp_path, monkeypatch):
-    cc, log = _logging_cc(tmp_path)
+    cc, log = logging_cc(tmp_path)
     monkeypatch.setenv("CC", cc)
     cache = tmp_path / "cache"
     step = _toy_step()
     first = compile_loop(step, name="toy", cache_dir=cache)
-    assert _calls(log) == 1
+    assert calls(log) == 1
     second = compile_loop(step, name="toy", cache_dir=cache)
-    assert _calls(log) == 1 and second.library == first.library
+    assert calls(log) == 1 and second.library == first.library
     X0 = np.eye(2)
     args = (X0, np.array([1.0, 2.0]), np.ones((2, 3)), np.array([[0.1, 0.2]]))
     for g, w in zip(second(*args), step.mapaccum(2)(*args)):
@@ -218,7 +208,7 @@ def test_second_compile_hits_the_cache_and_the_template_is_hashed(tmp_path, monk
     # Another driver template is another library.
     monkeypatch.setattr(fastloop, "LOOP_TEMPLATE", fastloop.LOOP_TEMPLATE + "\n/* another template */\n")
     third = compile_loop(step, name="toy", cache_dir=cache)
-    assert _calls(log) == 2 and third.library != first.library
+    assert calls(log) == 2 and third.library != first.library
 
 
 _SUBPROCESS_BUILD = """
@@ -232,7 +222,7 @@ print(loop(2.0, [[3.0, 0.5]]).tolist())
 
 
 def test_truncated_cached_loop_library_is_rebuilt(tmp_path, monkeypatch):
-    cc, log = _logging_cc(tmp_path)
+    cc, log = logging_cc(tmp_path)
     cache = tmp_path / "cache"
     # Built in another process, so this one never mapped the file it truncates.
     proc = subprocess.run([sys.executable, "-c", _SUBPROCESS_BUILD, str(cache)], env=dict(os.environ, CC=cc),
@@ -245,7 +235,7 @@ def test_truncated_cached_loop_library_is_rebuilt(tmp_path, monkeypatch):
     x, a = ca.SX.sym("x"), ca.SX.sym("a")
     again = compile_loop(ca.Function("s", [x, a], [x * a + 1], ["x", "a"], ["x_next"]), name="trunc",
                          cache_dir=cache)
-    assert _calls(log) == 2 and again.library == lib
+    assert calls(log) == 2 and again.library == lib
     np.testing.assert_allclose(again(2.0, [[3.0, 0.5]]), [[7.0, 4.5]])
 
 
