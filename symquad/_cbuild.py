@@ -25,6 +25,7 @@ from typing import Any, Iterator, Sequence
 
 import casadi as ca
 
+from ._io import atomic_write
 from .errors import CodegenError, ParameterError
 
 try:  # POSIX file locks; without them the atomic rename alone keeps the cache valid
@@ -33,7 +34,7 @@ except ImportError:  # pragma: no cover - Windows
     fcntl = None  # type: ignore[assignment]
 
 __all__ = ["build_library", "casadi_source", "check_name", "resolve_cache_dir", "resolve_compiler",
-           "write_atomic", "last_line", "DEFAULT_FLAGS", "LINK_FLAGS", "CACHE_ENV", "COMPILE_TIMEOUT",
+           "last_line", "DEFAULT_FLAGS", "LINK_FLAGS", "CACHE_ENV", "COMPILE_TIMEOUT",
            "LIB_SUFFIX", "IDENT"]
 
 #: Compiler flags used unless the caller gives others.
@@ -199,19 +200,6 @@ def _is_valid(lib: Path) -> bool:
         return False
 
 
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as out:
-            out.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
 def _compile(folder: Path, name: str, stem: str, c_text: str, h_text: str, argv: list[str],
              flag_list: list[str], lib: Path) -> None:
     tmp = Path(tempfile.mkdtemp(dir=folder, prefix=f".{stem}.", suffix=".build"))
@@ -229,8 +217,8 @@ def _compile(folder: Path, name: str, stem: str, c_text: str, h_text: str, argv:
             msg = " | ".join(line for line in (proc.stderr or proc.stdout).strip().splitlines()[-5:])
             raise CodegenError(f"C compiler {argv[0]!r} failed (exit {proc.returncode}): {msg or 'no output'}")
         digest = _sha256(out)
-        write_atomic(folder / (stem + ".c"), c_text.encode())
+        atomic_write(folder / (stem + ".c"), c_text.encode())
         os.replace(out, lib)  # atomic: a concurrent reader sees the old or the new file
-        write_atomic(_digest_path(lib), digest.encode())
+        atomic_write(_digest_path(lib), digest.encode())
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

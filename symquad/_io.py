@@ -11,7 +11,9 @@ import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["atomic_write"]
+__all__ = ["atomic_write", "make_dir"]
+
+from .errors import ParameterError
 
 
 def atomic_write(path: str | os.PathLike, data: bytes | str, encoding: str = "utf-8") -> Path:
@@ -29,6 +31,11 @@ def atomic_write(path: str | os.PathLike, data: bytes | str, encoding: str = "ut
     pathlib.Path
         The target path.
 
+    Raises
+    ------
+    ParameterError
+        If the folder cannot be created or the file cannot be written (names the path).
+
     Examples
     --------
     >>> import tempfile, pathlib
@@ -37,17 +44,40 @@ def atomic_write(path: str | os.PathLike, data: bytes | str, encoding: str = "ut
     'hi'
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    make_dir(path.parent)
     raw = data.encode(encoding) if isinstance(data, str) else bytes(data)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise ParameterError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(raw)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(exc, OSError):
+            raise ParameterError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
         raise
+    return path
+
+
+def make_dir(path: str | os.PathLike, name: str = "output folder") -> Path:
+    """Create the folder ``path`` (and its parents) if missing.
+
+    Raises
+    ------
+    ParameterError
+        If it cannot be created, or exists and is not a folder.
+    """
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise ParameterError(f"{name} {str(path)!r} exists and is not a folder") from None
+    except OSError as exc:
+        raise ParameterError(f"cannot create {name} {str(path)!r}: {exc.strerror or exc}") from None
     return path

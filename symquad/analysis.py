@@ -23,6 +23,7 @@ from .gains import PIDGains, paper_gains
 from .loops import LoopAnalysis, analyze_loop, sampled_margins
 from .model import QuadModel, build_model
 from .scenarios import run_scenario
+from .results import SimResult
 from .simulate import simulate
 from .trim import OperatingPoint, hover_trim
 
@@ -150,7 +151,7 @@ class ReportData:
     """
 
     hover: HoverAnalysis
-    kick: "SimResult"
+    kick: SimResult
     disturbance: dict
     disturbance_torque: float
     pd_offset: float

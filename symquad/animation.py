@@ -18,6 +18,7 @@ from matplotlib import animation as mpl_animation
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from ._io import make_dir
 from .errors import ParameterError, SimulationError
 from .params import QuadParams
 from .results import SimResult
@@ -157,7 +158,7 @@ def animate(result: SimResult, path: str | os.PathLike, *, params: QuadParams | 
     anim = mpl_animation.FuncAnimation(fig, draw, frames=len(times), blit=False)
     writer = (mpl_animation.PillowWriter(fps=fps) if path.suffix == ".gif"
               else mpl_animation.FFMpegWriter(fps=fps))
-    path.parent.mkdir(parents=True, exist_ok=True)
+    make_dir(path.parent)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
     try:
         anim.save(str(tmp), writer=writer, dpi=dpi)

@@ -13,6 +13,7 @@ import sys
 from typing import Callable, Sequence
 
 from . import __version__, presets
+from ._io import make_dir
 from .errors import SymquadError
 from .params import QuadParams, load_params
 
@@ -154,7 +155,6 @@ def _add_codegen(sub: argparse._SubParsersAction) -> None:
 
 # ----- simulate ------------------------------------------------------------------------
 def _run_simulate(args: argparse.Namespace) -> int:
-    from pathlib import Path
 
     from .plots import plot_comparison, save_plots
     from .scenarios import compare_pd_pid, make_scenario
@@ -162,7 +162,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
     kwargs = dict(seed=args.seed, gains=args.gains, antiwindup=args.antiwindup,
                   controller_dt=args.controller_dt, t_final=args.t_final)
     params = params_from_args(args)
-    out = Path(args.out)
+    out = make_dir(args.out)
     res = make_scenario(args.scenario, params, **kwargs).run(backend=args.backend, dt=args.dt,
                                                                cache_dir=args.cache_dir)
     files = [res.save_csv(out / "trajectory.csv"), res.save_npz(out / "trajectory.npz")]
@@ -179,7 +179,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
         files.append(animate(res, out / "animation.gif", fps=args.fps))
     state = "ok" if res.ok else f"DIVERGED at t = {res.t_diverged:.4g} s ({res.message})"
     print(f"{args.scenario} (seed {args.seed}, {res.meta['description']}): {len(res)} samples, {state}")
-    print(f"final |phi|, |theta|, |psi| = "
+    print("final |phi|, |theta|, |psi| = "
           + ", ".join(f"{abs(res[n][-1]):.3g}" for n in ("phi", "theta", "psi")) + " rad")
     for f in files:
         print(f"wrote {f}")
@@ -224,6 +224,7 @@ def _run_report(args: argparse.Namespace) -> int:
     from .report import write_report
 
     params = params_from_args(args)
+    make_dir(args.out)  # fail before the long computation, not after it
     data = collect_report(params, seed=args.seed, backend=args.backend, cache_dir=args.cache_dir,
                           period=args.controller_dt)
     path = write_report(data, args.out)
@@ -282,6 +283,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except SymquadError as exc:
         print(f"symquad: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a file or folder the user named cannot be read or written
+        where = f" {exc.filename!r}" if exc.filename else ""
+        print(f"symquad: error:{where} {exc.strerror or exc}", file=sys.stderr)
         return 2
 
 

@@ -33,7 +33,7 @@ from typing import Any, Iterable, Sequence
 
 import casadi as ca
 
-from ._cbuild import (CACHE_ENV, COMPILE_TIMEOUT, DEFAULT_FLAGS, IDENT, LINK_FLAGS, build_library,
+from ._cbuild import (CACHE_ENV, DEFAULT_FLAGS, IDENT, LINK_FLAGS, build_library,
                       casadi_source, check_name, last_line, resolve_cache_dir, resolve_compiler)
 from ._checks import as_choice
 from .errors import CodegenError, ParameterError

@@ -72,8 +72,3 @@ class PIDGains:
 def paper_gains() -> PIDGains:
     """The gains of the paper's published code: Kd = 4, Kp = 3, Ki = 5.5."""
     return PIDGains(kd=4.0, kp=3.0, ki=5.5)
-
-
-def paper_gains() -> PIDGains:
-    """The gains of the paper's published code: Kd = 4, Kp = 3, Ki = 5.5."""
-    return PIDGains(kd=4.0, kp=3.0, ki=5.5)

@@ -249,13 +249,6 @@ def _format(path: Path, fmt: str | None, allowed: tuple[str, ...]) -> str:
     return as_choice("format", fmt, allowed)
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    try:
-        atomic_write(path, data)
-    except OSError as exc:
-        raise ParameterError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
-
-
 def _npz_bytes(d: dict[str, Any]) -> bytes:
     arrays = {k: np.asarray(d[k], dtype=float) for k in (*_MATRICES, "x0", "u0", "y0")}
     for k in ("states", "inputs", "outputs"):
@@ -320,7 +313,7 @@ def save_linear(sys: control.StateSpace, path: str | Path, format: str | None = 
         data = (linear_to_text(sys) + "\n").encode("utf-8")
     else:
         data = _mat_bytes(d)
-    _write_atomic(path, data)
+    atomic_write(path, data)
     return path
 
 

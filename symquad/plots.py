@@ -16,7 +16,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from ._io import atomic_write
+from ._io import atomic_write, make_dir
 from .errors import ParameterError
 from .results import SimResult
 
@@ -197,8 +197,7 @@ def save_plots(result: SimResult, out_dir: str | os.PathLike, *, dpi: int = 100)
         ``angles.png``, ``rates.png``, ``rotor_speeds.png``, ``position.png``,
         ``overview.png``.
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_dir(out_dir)
     paths = []
     for stem, fn in PLOTS.items():
         buf = io.BytesIO()

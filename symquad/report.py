@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from ._io import atomic_write
+from ._io import atomic_write, make_dir
 from .analysis import ReportData
 from .errors import ParameterError
 from .linexport import linear_to_json
@@ -175,7 +175,7 @@ def write_report(data: ReportData, out_dir: str | os.PathLike, *, dpi: int = 100
         raise ParameterError(f"data must be a ReportData, got {type(data).__name__}")
     out = Path(out_dir)
     figdir = out / "figures"
-    figdir.mkdir(parents=True, exist_ok=True)
+    make_dir(figdir)
     loops = list(data.hover.loops.values())
     figs = {
         "bode": bode_figure(loops),

@@ -20,7 +20,7 @@ import numpy as np
 
 from . import presets
 from ._checks import as_positive, as_vector
-from ._cbuild import write_atomic as _write_atomic
+from ._io import atomic_write
 from .codegen import generate_source, model_functions
 from .errors import CodegenError, ParameterError
 from .model import INPUT_LABELS, INPUT_UNITS, N_STATES, STATE_LABELS, STATE_UNITS, build_model
@@ -151,7 +151,7 @@ def _readme(fns: list[ca.Function], params: QuadParams, bake: bool, n_steps: int
               "| index | name | unit | value |", "| --- | --- | --- | --- |"]
     lines += [f"| {i} | `{n}` | {u} | {v:.17g} |" for i, (n, u, v) in enumerate(zip(PARAM_LABELS, PARAM_UNITS, vec))]
     lines += ["", "## Example", "",
-              f"`main.c` starts at rest at z = 10 m, level, with body rates (0.2, -0.1, 0.05) rad/s,",
+              "`main.c` starts at rest at z = 10 m, level, with body rates (0.2, -0.1, 0.05) rad/s,",
               f"holds every rotor at the hover speed {params.hover_speed:.6g} rad/s and takes",
               f"{int(round(duration / dt))} RK4 steps of {dt:g} s, then prints the final state (`%.17g`).",
               ""]
@@ -282,7 +282,7 @@ def export_standalone(out_dir: str | os.PathLike, params: QuadParams | None = No
     try:
         out.mkdir(parents=True, exist_ok=True)
         for fname, text in files.items():
-            _write_atomic(out / fname, text.encode())
+            atomic_write(out / fname, text)
             written.append(out / fname)
     except OSError as exc:
         raise CodegenError(f"cannot write the export folder {str(out)!r}: {exc}") from None

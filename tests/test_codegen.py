@@ -24,7 +24,6 @@ from symquad.codegen import (
     load_functions,
     model_functions,
     resolve_cache_dir,
-    resolve_compiler,
 )
 from symquad.errors import CodegenError, ParameterError
 from symquad.params import QuadParams, RotorLayout

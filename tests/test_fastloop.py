@@ -6,7 +6,6 @@ import itertools
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -16,7 +15,7 @@ from compiler_log import calls, logging_cc
 
 from symquad import build_model, presets
 from symquad import fastloop
-from symquad.codegen import compile_functions, load_functions, model_functions, resolve_compiler
+from symquad.codegen import compile_functions, load_functions, model_functions
 from symquad.errors import ParameterError
 from symquad.fastloop import LoopFunction, compile_loop, loop_function
 

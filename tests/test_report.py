@@ -1,6 +1,5 @@
 """Tests of the full report: collect_report's physics, the rendered files, and `symquad report`."""
 
-import json
 import re
 
 import numpy as np
