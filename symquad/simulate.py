@@ -227,8 +227,9 @@ class ClosedLoop:
     # ----- the loops --------------------------------------------------------------------
     @staticmethod
     def _first_bad(xs: np.ndarray, ctrl: np.ndarray, theta_limit: float) -> int | None:
-        good = np.all(np.isfinite(xs), axis=1) & np.all(np.isfinite(ctrl), axis=1)
-        good &= np.abs(np.nan_to_num(xs[:, 7], nan=np.inf)) < theta_limit
+        # A row sum is non-finite exactly when the row holds a nan or an inf (or overflows,
+        # which is divergence too); nan compares False against the theta limit.
+        good = np.isfinite(xs.sum(axis=1) + ctrl.sum(axis=1)) & (np.abs(xs[:, 7]) < theta_limit)
         idx = np.flatnonzero(~good)
         return int(idx[0]) if len(idx) else None
 
@@ -255,19 +256,17 @@ class ClosedLoop:
             for i, o in enumerate(outs):
                 buf.set_res(i, memoryview(o[sl]))
             evaluate()
-            k = min(chunk, n - start)
-            x_next = outs[0][start:start + k]
-            ctrl = np.hstack([o[start:start + k] for o in outs[1:]])
-            # sample start+j+1 is good if its state and the command that led to it are finite.
-            bad = self._first_bad(x_next, ctrl, theta_limit)
-            if bad is not None:
-                xs = np.vstack([xa0[None, :], outs[0][:start + bad]])
-                cs = np.hstack([o[:start + bad + 1] for o in outs[1:]])
-                t_bad = (start + bad + 1) * self.controller.period
-                return xs, cs, t_bad, self._why(x_next[bad], theta_limit)
-            state = outs[0][start + k - 1].copy()
-        xs = np.vstack([xa0[None, :], outs[0][:n]])
-        return xs, np.hstack([o[:n] for o in outs[1:]]), None, ""
+            state = outs[0][start + chunk - 1]  # a view: the next chunk writes elsewhere
+            if not (np.all(np.isfinite(state)) and abs(state[7]) < theta_limit):
+                break  # diverged in this chunk: the check below finds where
+        # sample j+1 is good if its state and the command that led to it are finite.
+        ctrl = np.hstack([o[:n] for o in outs[1:]])
+        bad = self._first_bad(outs[0][:n], ctrl, theta_limit)
+        if bad is not None:
+            xs = np.vstack([xa0[None, :], outs[0][:bad]])
+            t_bad = (bad + 1) * self.controller.period
+            return xs, ctrl[:bad + 1], t_bad, self._why(outs[0][bad], theta_limit)
+        return np.vstack([xa0[None, :], outs[0][:n]]), ctrl, None, ""
 
     def _run_cvodes(self, xa0, refs, dist, p, c, theta_limit):
         plant = self.functions["plant"]
@@ -307,10 +306,11 @@ class ClosedLoop:
                 signals[name] = cols[:, j]
                 units[name] = unit
 
-        put(STATE_LABELS, STATE_UNITS, xa[:, :N_STATES])
-        put(INPUT_LABELS, INPUT_UNITS, ctrl[:, :4])
-        put(CONTROLLER_STATE_LABELS, ("rad s",) * 3 + ("m s",), xa[:, N_STATES:])
-        put(_CMD_LABELS, VIRTUAL_INPUT_UNITS, ctrl[:, 4:8])
+        xa_t, ctrl_t = np.ascontiguousarray(xa.T), np.ascontiguousarray(ctrl.T)  # rows: signals, no copies
+        put(STATE_LABELS, STATE_UNITS, xa_t[:N_STATES].T)
+        put(INPUT_LABELS, INPUT_UNITS, ctrl_t[:4].T)
+        put(CONTROLLER_STATE_LABELS, ("rad s",) * 3 + ("m s",), xa_t[N_STATES:].T)
+        put(_CMD_LABELS, VIRTUAL_INPUT_UNITS, ctrl_t[4:8].T)
         c = self.controller.vector()
         mix = c[17:33].reshape(4, 4, order="F")
         alloc = c[33:49].reshape(4, 4, order="F")

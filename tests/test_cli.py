@@ -55,3 +55,14 @@ def test_console_script_help_and_errors():
     assert r.returncode == 2
     r = run()
     assert r.returncode == 2
+
+
+@pytest.mark.parametrize("command", [["report", "--backend", "casadi"], ["simulate", "--backend", "casadi"]])
+def test_unusable_output_folder_is_one_line_and_exit_2(tmp_path, capsys, command):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    assert main([*command, "--out", str(blocker)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not a folder" in err
+    assert main([*command, "--out", str(blocker / "sub")]) == 2
+    assert capsys.readouterr().err.startswith("symquad: error: cannot create output folder")
