@@ -14,7 +14,11 @@ from symquad.cli import main as cli_main
 from symquad.errors import ParameterError
 from symquad.standalone import export_standalone
 
-pytestmark = pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
+
+
+def test_make_is_available():
+    # The export is built with make; the suite needs it (every Linux build machine has it).
+    assert shutil.which("make") is not None, "install make (e.g. apt-get install make) to test the C export"
 
 
 def _python_final_state(params, x0, dt, n):
