@@ -23,7 +23,8 @@ from .trim import OperatingPoint, hover_trim, trim
 from .controller import ANTIWINDUP, PAPER_GAINS, PIDController, pid_controller
 from .gains import PIDGains, paper_gains
 from .loops import LoopAnalysis, analyze_loop, root_locus, sampled_margins
-from .analysis import HoverAnalysis, ReportData, analyze_hover, collect_report
+from .analysis import HoverAnalysis, LinearityCheck, ReportData, analyze_hover, check_linearity, collect_report
+from .linear_closed_loop import linearize_closed_loop
 from .results import SimResult, load_result
 from .simulate import ClosedLoop, closed_loop, simulate
 from .scenarios import SCENARIOS, Scenario, compare_pd_pid, make_scenario, pd_offset, run_scenario
@@ -101,6 +102,9 @@ __all__ = [
     "HoverAnalysis",
     "analyze_hover",
     "ReportData",
+    "LinearityCheck",
+    "check_linearity",
+    "linearize_closed_loop",
     "collect_report",
     "PIDController",
     "pid_controller",

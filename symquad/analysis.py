@@ -21,13 +21,15 @@ from .errors import ParameterError
 from .linear import RankReport, channels, controllability, eigenvalues, linearize, observability
 from .gains import PIDGains, paper_gains
 from .loops import LoopAnalysis, analyze_loop, sampled_margins
-from .model import QuadModel, build_model
+from .model import STATE_LABELS, QuadModel, build_model
 from .scenarios import run_scenario
 from .results import SimResult
-from .simulate import simulate
+from .simulate import closed_loop, simulate
+from .linear_closed_loop import linearize_closed_loop
 from .trim import OperatingPoint, hover_trim
 
-__all__ = ["HoverAnalysis", "analyze_hover", "ReportData", "collect_report", "AXES"]
+__all__ = ["HoverAnalysis", "analyze_hover", "LinearityCheck", "check_linearity", "ReportData", "collect_report",
+           "AXES"]
 
 #: Attitude axes: name, channel key, inertia attribute of QuadParams.
 AXES: tuple[tuple[str, str, str], ...] = (("roll", "roll", "Ixx"), ("pitch", "pitch", "Iyy"), ("yaw", "yaw", "Izz"))
@@ -127,6 +129,78 @@ def analyze_hover(model: QuadModel, gains: PIDGains | None = None, period: float
 
 
 @dataclass(frozen=True, eq=False)
+class LinearityCheck:
+    """The nonlinear closed loop against its linearisation after one kick.
+
+    Attributes
+    ----------
+    kick : float
+        Size of the initial body-rate kick [deg/s] (the largest component).
+    error : float
+        Largest deviation between the nonlinear and linear responses, relative to the peak of
+        each signal (horizontal velocities, angles, body rates), maximised over the signals.
+    errors : dict of str to float
+        The same per signal.
+    time : numpy.ndarray
+        [s].
+    nonlinear, linear : numpy.ndarray
+        Plant states of both responses, shape (N, 12).
+    """
+
+    kick: float
+    error: float
+    errors: dict
+    time: np.ndarray
+    nonlinear: np.ndarray
+    linear: np.ndarray
+
+
+def check_linearity(model: QuadModel, controller, kicks=(1.0, 10.0, 30.0, 100.0, 300.0), t_final: float = 10.0,
+                    direction=(1.0, -0.7, 0.5), backend: str = "auto", cache_dir=None) -> list[LinearityCheck]:
+    """Kick the nonlinear closed loop and its linearisation alike and measure where they part.
+
+    Parameters
+    ----------
+    model : QuadModel
+    controller : PIDController
+    kicks : sequence of float
+        Kick sizes [deg/s]: initial body rates ``kick * direction`` from level hover at 10 m.
+    t_final : float
+        Duration [s].
+    direction : 3 floats
+        Direction of the kick in body rates (its largest component should be 1).
+    backend, cache_dir
+        As for :func:`symquad.simulate.simulate`.
+
+    Returns
+    -------
+    list of LinearityCheck
+    """
+    op = hover_trim(model, position=(0.0, 0.0, 10.0))
+    sys = linearize_closed_loop(model, controller, op)
+    loop = closed_loop(model, controller, backend=backend, cache_dir=cache_dir)
+    d = as_vector("direction", direction, 3)
+    idx = [3, 4, 6, 7, 8, 9, 10, 11]  # vz is second order in the kick: left out
+    out = []
+    for kick in kicks:
+        x0 = op.x.copy()
+        x0[9:12] = np.radians(as_positive("kick", kick, "deg/s") * d)
+        res = loop.run(x0, t_final)
+        z = np.concatenate([x0 - op.x, np.zeros(sys.nstates - 12)])
+        lin = np.empty((len(res), sys.nstates))
+        for k in range(len(res)):
+            lin[k] = z
+            z = sys.A @ z
+        lin = lin[:, :12] + op.x
+        dev = np.abs(res.states[:, idx] - op.x[idx]).max(axis=0)
+        errs = np.abs(res.states[:, idx] - lin[:, idx]).max(axis=0) / dev
+        out.append(LinearityCheck(float(kick), float(errs.max()),
+                                  {STATE_LABELS[i]: float(e) for i, e in zip(idx, errs)},
+                                  res.time, res.states, lin))
+    return out
+
+
+@dataclass(frozen=True, eq=False)
 class ReportData:
     """Everything the full report shows, computed by :func:`collect_report`.
 
@@ -142,6 +216,9 @@ class ReportData:
         [N m], chosen so that the PD's predicted offset is 0.1 rad.
     pd_offset : float
         The PD's steady roll offset predicted by hand, ``tau / (Ixx Kp)`` [rad].
+    linearity : list of LinearityCheck
+        The closed loop (anti-windup ``none``) against its exact linearisation after kicks of
+        1 to 300 deg/s.
     antiwindup : dict of str to SimResult
         A 300 deg/s yaw kick with the rotor limit lowered to 1.095 times the hover speed
         (little yaw authority, so the motors saturate), for each anti-windup strategy.
@@ -156,6 +233,7 @@ class ReportData:
     disturbance_torque: float
     pd_offset: float
     antiwindup: dict
+    linearity: list
     seed: int
     backend: str
 
@@ -207,5 +285,7 @@ def collect_report(params=None, *, seed: int = 1, backend: str = "auto", cache_d
     aw = {name: simulate(low_model, pid_controller(low, gains=g, antiwindup=name, period=period), x_yaw, 30.0,
                          backend=backend, cache_dir=cache_dir)
           for name in ("none", "reset", "clamp", "back-calculation")}
+    linearity = check_linearity(model, pid_controller(params, gains=g, antiwindup="none", period=period),
+                                backend=backend, cache_dir=cache_dir)
     return ReportData(hover=hover, kick=kick, disturbance=disturbance, disturbance_torque=tau, pd_offset=offset,
-                      antiwindup=aw, seed=seed, backend=kick.meta.get("backend", backend))
+                      antiwindup=aw, linearity=linearity, seed=seed, backend=kick.meta.get("backend", backend))

@@ -20,7 +20,7 @@ from ._io import atomic_write, make_dir
 from .errors import ParameterError
 from .results import SimResult
 
-__all__ = ["plot_angles", "plot_rates", "plot_rotor_speeds", "plot_position", "plot_overview",
+__all__ = ["linearity_figure", "plot_angles", "plot_rates", "plot_rotor_speeds", "plot_position", "plot_overview",
            "plot_comparison", "save_plots", "PLOTS"]
 
 _DEG = 180.0 / np.pi
@@ -204,3 +204,43 @@ def save_plots(result: SimResult, out_dir: str | os.PathLike, *, dpi: int = 100)
         fn(result).savefig(buf, dpi=dpi, format="png")
         paths.append(atomic_write(out / f"{stem}.png", buf.getvalue()))
     return paths
+
+
+def linearity_figure(checks, signals: Sequence[str] = ("theta", "vx")) -> Figure:
+    """Nonlinear and linearised closed-loop responses after kicks of growing size.
+
+    Each signal is scaled by the peak of its nonlinear response, so kicks of any size share
+    the axes and the shapes can be compared.
+
+    Parameters
+    ----------
+    checks : sequence of symquad.analysis.LinearityCheck
+    signals : sequence of str
+        State names, one axes each (by default the two that depart first).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from .model import STATE_LABELS
+
+    checks = list(checks)
+    if not checks or not all(hasattr(c, "nonlinear") and hasattr(c, "linear") for c in checks):
+        raise ParameterError("checks must be LinearityCheck results (see symquad.analysis.check_linearity)")
+    for name in signals:
+        if name not in STATE_LABELS:
+            raise ParameterError(f"signal {name!r} is not a state; states are {', '.join(STATE_LABELS)}")
+    fig, axes = _figure(len(signals), 1, size=(7.0, 2.6 * len(signals) + 0.6))
+    for ax, name in zip(axes[:, 0], signals):
+        j = STATE_LABELS.index(name)
+        for c in checks:
+            peak = max(float(np.abs(c.nonlinear[:, j] - c.nonlinear[0, j]).max()), 1e-300)
+            line, = ax.plot(c.time, (c.nonlinear[:, j] - c.nonlinear[0, j]) / peak,
+                            label=f"{c.kick:g} deg/s ({100 * c.errors.get(name, c.error):.1f} %)")
+            ax.plot(c.time, (c.linear[:, j] - c.linear[0, j]) / peak, ls="--", color=line.get_color())
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(f"{name} / its nonlinear peak [-]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize="x-small", loc="best")
+    axes[0, 0].set_title("Nonlinear (solid) vs linearised (dashed) closed loop after a kick")
+    return fig

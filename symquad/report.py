@@ -19,7 +19,7 @@ from .errors import ParameterError
 from .linexport import linear_to_json
 from .loopplots import bode_figure, nyquist_figure, root_locus_figure
 from .model import INPUT_LABELS
-from .plots import plot_comparison, plot_overview
+from .plots import linearity_figure, plot_comparison, plot_overview
 
 __all__ = ["write_report", "render_markdown"]
 
@@ -124,6 +124,14 @@ def render_markdown(data: ReportData, figures: dict[str, str]) -> str:
               f"Peak attitude {_peak(k, ['phi', 'theta', 'psi']):.1f} deg; within 1 deg of level after "
               f"{_settle(k, ['phi', 'theta', 'psi'])} s. Trajectory: `kick.csv`.", "",
               f"![Kick]({figures['kick']})", "",
+              "### Where the linear model stops describing the flight", "",
+              "The sampled closed loop (anti-windup `none`) linearised exactly about hover "
+              "(`linearize_closed_loop`: Jacobians of the one-period map, hold and RK4 included), against "
+              "the nonlinear simulation after body-rate kicks of growing size (direction (1, -0.7, 0.5)). "
+              "Error: the largest gap between the two responses, relative to each signal's peak.", "",
+              "| kick [deg/s] | nonlinear vs linear error |", "| ---: | ---: |"]
+    lines += [f"| {c.kick:g} | {100 * c.error:.2f} % |" for c in data.linearity]
+    lines += ["", f"![Linearity]({figures['linearity']})", "",
               "### PD versus PID under a constant disturbance torque", "",
               f"A constant roll torque of {data.disturbance_torque:.3g} N m from level hover. By hand, the PD "
               f"(`I phi'' = tau - I (Kd phi' + Kp phi)`) settles at `tau / (Ixx Kp)` = {data.pd_offset:.3f} rad; "
@@ -132,7 +140,8 @@ def render_markdown(data: ReportData, figures: dict[str, str]) -> str:
     for label, r in data.disturbance.items():
         final = float(r["phi"][-1])
         lines.append(f"| {label} | {final:.4f} | {final / data.pd_offset:.3f} |")
-    lines += ["", "The paper's `reset` anti-windup zeroes the integrators whenever any exceeds 0.01, so under a "
+    lines += ["", "Without saturation `none` and `clamp` are the same controller, so their curves coincide. "
+              "The paper's `reset` anti-windup zeroes the integrators whenever any exceeds 0.01, so under a "
               "steady disturbance its PID behaves as the PD and keeps the offset.", "",
               f"![Constant torque]({figures['disturbance']})", "",
               "### Anti-windup under rotor saturation", "",
@@ -184,6 +193,7 @@ def write_report(data: ReportData, out_dir: str | os.PathLike, *, dpi: int = 100
         "kick": plot_overview(data.kick),
         "disturbance": plot_comparison(data.disturbance, signals=("phi",)),
         "antiwindup": plot_comparison(data.antiwindup, signals=("psi", "wz")),
+        "linearity": linearity_figure(data.linearity),
     }
     names = {}
     for key, fig in figs.items():

@@ -43,3 +43,19 @@ def test_custom_gains_and_errors():
         analyze_hover(m, gains=(4, 3))
     with pytest.raises(ParameterError, match="model"):
         analyze_hover(presets.gibiansky())
+
+
+def test_linearity_check_small_kicks_are_linear():
+    from symquad.analysis import check_linearity
+    from symquad.controller import pid_controller
+
+    m = build_model()
+    checks = check_linearity(m, pid_controller(m.params, antiwindup="none"), kicks=(0.5, 1.0, 300.0),
+                             t_final=5.0, backend="casadi")
+    # The nonlinear-linear gap is second order in the kick: relative to the response it halves
+    # when the kick halves.
+    assert checks[0].error == pytest.approx(checks[1].error / 2, rel=0.1)
+    assert checks[1].error < 0.01 < 0.1 < checks[2].error
+    assert set(checks[2].errors) == {"vx", "vy", "phi", "theta", "psi", "wx", "wy", "wz"}
+    with pytest.raises(ParameterError, match="kick"):
+        check_linearity(m, pid_controller(m.params), kicks=(-1.0,), backend="casadi")

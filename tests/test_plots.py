@@ -55,3 +55,21 @@ def test_bad_input():
         PLOTS["angles"]("not a result")
     with pytest.raises(ParameterError, match="non-empty"):
         plot_comparison({})
+
+
+def test_linearity_figure_has_labelled_axes():
+    from symquad import build_model
+    from symquad.analysis import check_linearity
+    from symquad.controller import pid_controller
+    from symquad.plots import linearity_figure
+
+    m = build_model()
+    checks = check_linearity(m, pid_controller(m.params, antiwindup="none"), kicks=(1.0, 100.0), t_final=2.0,
+                             backend="casadi")
+    fig = linearity_figure(checks)
+    for ax in fig.axes:
+        assert "[s]" in ax.get_xlabel() and "[-]" in ax.get_ylabel()
+    with pytest.raises(ParameterError, match="state"):
+        linearity_figure(checks, signals=("bogus",))
+    with pytest.raises(ParameterError, match="LinearityCheck"):
+        linearity_figure([1, 2])

@@ -33,6 +33,9 @@ def test_report_data_physics(data):
     assert data.kick.ok and np.abs(data.kick.stack(["phi", "theta"])[-1]).max() < 1e-2
     for r in (*data.disturbance.values(), *data.antiwindup.values()):
         assert r.ok and np.all(np.isfinite(r.states))
+    # Linearity: the linear model holds for small kicks and fails for the paper's; the gap grows with the kick.
+    errors = [c.error for c in data.linearity]
+    assert errors[0] < 0.01 and errors[-1] > 0.1 and errors == sorted(errors)
     # Saturation: clamping the integrator reduces the overshoot of the unprotected PID.
     def overshoot(r):
         psi = r["psi"]
@@ -46,7 +49,7 @@ def test_written_report(data, tmp_path):
     text = path.read_text()
     for fig in re.findall(r"\]\((figures/[^)]+)\)", text):
         assert (path.parent / fig).stat().st_size > 5000, fig
-    assert len(re.findall(r"\]\((figures/[^)]+)\)", text)) == 6
+    assert len(re.findall(r"\]\((figures/[^)]+)\)", text)) == 7
     la = data.hover.loops["roll"]
     assert f"| roll | {la.gain_margin:.3f} | {la.phase_margin:.1f} |" in text
     assert "639.34" in text

@@ -162,7 +162,7 @@ def test_linear_response_small_kick_agrees_large_does_not():
     # 1 deg/s: linear to within 1% of the peak of every velocity, angle and rate
     assert _linear_error(1.0) < 0.01
     # the paper's 300 deg/s kick: the linear model is off by more than 10% of the peak;
-    # linearity ends at kicks of tens of deg/s (about 3% error at 30 deg/s)
+    # linearity ends at kicks of tens of deg/s (about 3% error at 10 deg/s, 10% at 30)
     assert _linear_error(300.0) > 0.1
 
 
