@@ -80,6 +80,13 @@ class LoopAnalysis:
         [rad/s].
     poles : numpy.ndarray
         Closed-loop poles [1/s].
+    disk_margin : float
+        Balanced (skew 0) disk margin ``alpha``: the loop stays stable for any simultaneous
+        gain and phase change inside the disk of that radius.
+    disk_gain_margin : float
+        The gain factor range of that disk, ``[1/g, g]`` with ``g = (1 + alpha/2) / (1 - alpha/2)``.
+    disk_phase_margin : float
+        The phase range of that disk [deg].
     """
 
     axis: str
@@ -94,6 +101,9 @@ class LoopAnalysis:
     w_phase_crossover: float
     w_gain_crossover: float
     poles: np.ndarray
+    disk_margin: float
+    disk_gain_margin: float
+    disk_phase_margin: float
 
     @property
     def stable(self) -> bool:
@@ -164,10 +174,14 @@ def analyze_loop(plant, gains: PIDGains, inertia: float, axis: str = "roll",
     L = control.minreal(C * G, verbose=False)
     T = control.feedback(L, 1)
     gm, pm, sm, wpc, wgc, _ = control.stability_margins(L)
+    finite = [w for w in (wpc, wgc) if np.isfinite(w) and w > 0] or [1.0]
+    omega = np.logspace(np.log10(min(finite)) - 3, np.log10(max(finite)) + 3, 4000)
+    alpha, dgm_db, dpm = control.disk_margins(L, omega)
     return LoopAnalysis(axis=axis, gains=gains, plant=G, controller=C, loop=L, closed_loop=T,
                         gain_margin=float(gm), phase_margin=float(pm), stability_margin=float(sm),
                         w_phase_crossover=float(wpc), w_gain_crossover=float(wgc),
-                        poles=np.sort_complex(np.asarray(T.poles())))
+                        poles=np.sort_complex(np.asarray(T.poles())), disk_margin=float(alpha),
+                        disk_gain_margin=float(10 ** (dgm_db / 20)), disk_phase_margin=float(dpm))
 
 
 def root_locus(loop: control.TransferFunction, factors) -> np.ndarray:

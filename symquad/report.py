@@ -104,13 +104,16 @@ def render_markdown(data: ReportData, figures: dict[str, str]) -> str:
               f"The paper's controller, `tau = -I (Kd e' + Kp e + Ki int e)` with Kd = {gains.kd:g}, Kp = {gains.kp:g}, "
               f"Ki = {gains.ki:g}, closed around each hover channel. Near hover each axis has the characteristic "
               "polynomial `s^3 + Kd s^2 + Kp s + Ki`. A gain margin below 1 is a gain-reduction margin: the loop "
-              "becomes unstable if the gain drops by that factor.", "",
-              f"| axis | gain margin | phase margin [deg] | stability margin | w_gc [rad/s] | w_pc [rad/s] | "
-              f"closed-loop poles [1/s] | settling (2 %) [s] | sampled at {h.period * 1e3:g} ms: GM, PM |",
-              "| --- | ---: | ---: | ---: | ---: | ---: | --- | ---: | --- |"]
+              "becomes unstable if the gain drops by that factor. The disk margin is the guarantee for gain and "
+              "phase errors at the same time: any gain inside the range combined with any phase inside the angle.", "",
+              f"| axis | gain margin | phase margin [deg] | stability margin | disk margin: gain range, phase [deg] | "
+              f"w_gc [rad/s] | w_pc [rad/s] | closed-loop poles [1/s] | settling (2 %) [s] | "
+              f"sampled at {h.period * 1e3:g} ms: GM, PM |",
+              "| --- | ---: | ---: | ---: | --- | ---: | ---: | --- | ---: | --- |"]
     for axis, la in h.loops.items():
         gm_s, pm_s = h.sampled[axis]
         lines.append(f"| {axis} | {la.gain_margin:.3f} | {la.phase_margin:.1f} | {la.stability_margin:.3f} | "
+                     f"[{1 / la.disk_gain_margin:.3f}, {la.disk_gain_margin:.3f}], {la.disk_phase_margin:.1f} | "
                      f"{la.w_gain_crossover:.3f} | {la.w_phase_crossover:.3f} | "
                      f"{', '.join(_c(z) for z in la.poles)} | {la.settling_time:.1f} | {gm_s:.3f}, {pm_s:.1f} |")
     lines += ["", f"![Bode]({figures['bode']})", "", f"![Nyquist]({figures['nyquist']})", "",

@@ -96,3 +96,18 @@ def test_bad_input():
         sampled_margins(double_integrator(), paper_gains(), IXX, 0.0)
     with pytest.raises(ParameterError, match="factors"):
         root_locus(analyze_loop(double_integrator(), paper_gains(), IXX).loop, [-1.0])
+
+
+@pytest.mark.parametrize("kd, kp, ki", [(4.0, 3.0, 5.5), (6.0, 10.0, 2.0)])
+def test_disk_margin_matches_the_sensitivity_peak(kd, kp, ki):
+    # Balanced disk margin: alpha = 1 / max_w |(1 - L) / (2 (1 + L))|, computed here on a dense grid.
+    res = analyze_loop(double_integrator(), PIDGains(kd, kp, ki), inertia=IXX)
+    w = np.logspace(-3, 3, 200_000)
+    s_ = 1j * w
+    L = (kd * s_**2 + kp * s_ + ki) / s_**3
+    alpha = 1 / np.max(np.abs((1 - L) / (2 * (1 + L))))
+    assert res.disk_margin == pytest.approx(alpha, rel=1e-3)
+    g = (1 + alpha / 2) / (1 - alpha / 2)
+    assert res.disk_gain_margin == pytest.approx(g, rel=1e-3)
+    # the disk's phase range: the angle at which the disk boundary crosses the unit circle
+    assert res.disk_phase_margin == pytest.approx(np.degrees(2 * np.arctan(alpha / 2)), rel=1e-3)
