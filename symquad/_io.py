@@ -53,6 +53,7 @@ def atomic_write(path: str | os.PathLike, data: bytes | str, encoding: str = "ut
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(raw)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual mode
         os.replace(tmp, path)
     except BaseException as exc:
         try:
@@ -63,6 +64,13 @@ def atomic_write(path: str | os.PathLike, data: bytes | str, encoding: str = "ut
             raise ParameterError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
         raise
     return path
+
+
+def _umask() -> int:
+    """The process umask (read by setting and restoring it)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def make_dir(path: str | os.PathLike, name: str = "output folder") -> Path:
