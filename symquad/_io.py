@@ -8,7 +8,7 @@ a half-written file.
 from __future__ import annotations
 
 import os
-import tempfile
+import secrets
 from pathlib import Path
 
 __all__ = ["atomic_write", "make_dir"]
@@ -46,14 +46,15 @@ def atomic_write(path: str | os.PathLike, data: bytes | str, encoding: str = "ut
     path = Path(path)
     make_dir(path.parent)
     raw = data.encode(encoding) if isinstance(data, str) else bytes(data)
+    tmp = path.parent / f".{path.name}.{secrets.token_hex(8)}.tmp"
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        # mode 0o666 lets the umask decide, as for any file the user creates (mkstemp gives 0600)
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     except OSError as exc:
         raise ParameterError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(raw)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual mode
         os.replace(tmp, path)
     except BaseException as exc:
         try:
@@ -64,13 +65,6 @@ def atomic_write(path: str | os.PathLike, data: bytes | str, encoding: str = "ut
             raise ParameterError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
         raise
     return path
-
-
-def _umask() -> int:
-    """The process umask (read by setting and restoring it)."""
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
 
 
 def make_dir(path: str | os.PathLike, name: str = "output folder") -> Path:

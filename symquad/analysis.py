@@ -28,8 +28,8 @@ from .simulate import closed_loop, simulate
 from .linear_closed_loop import linearize_closed_loop
 from .trim import OperatingPoint, hover_trim
 
-__all__ = ["HoverAnalysis", "analyze_hover", "LinearityCheck", "check_linearity", "ReportData", "collect_report",
-           "AXES"]
+__all__ = ["HoverAnalysis", "analyze_hover", "LinearityCheck", "check_linearity", "ResponseSummary", "summarize",
+           "ReportData", "collect_report", "AXES"]
 
 #: Attitude axes: name, channel key, inertia attribute of QuadParams.
 AXES: tuple[tuple[str, str, str], ...] = (("roll", "roll", "Ixx"), ("pitch", "pitch", "Iyy"), ("yaw", "yaw", "Izz"))
@@ -200,6 +200,71 @@ def check_linearity(model: QuadModel, controller, kicks=(1.0, 10.0, 30.0, 100.0,
     return out
 
 
+@dataclass(frozen=True)
+class ResponseSummary:
+    """Figures of one closed-loop response, from :func:`summarize`.
+
+    Attributes
+    ----------
+    peak : float
+        Largest ``|signal|`` over the signals [deg].
+    settle : float or None
+        Time after which every signal stays within the tolerance of zero [s]; None if they
+        never do within the run.
+    overshoot : float
+        For the first signal: the largest excursion of opposite sign after its peak [deg].
+    final : float
+        The first signal's last value [rad].
+    """
+
+    peak: float
+    settle: float | None
+    overshoot: float
+    final: float
+
+
+def summarize(result: SimResult, names=("phi", "theta", "psi"), tol_deg: float = 1.0) -> ResponseSummary:
+    """Peak, settling time, overshoot and final value of angle signals of a simulation.
+
+    Parameters
+    ----------
+    result : SimResult
+    names : sequence of str
+        Angle signals [rad].
+    tol_deg : float
+        Settling band [deg].
+
+    Returns
+    -------
+    ResponseSummary
+
+    Examples
+    --------
+    >>> r = SimResult(np.arange(5.0), {"phi": np.radians([0, 10, -5, 0.5, 0])}, {"phi": "rad"})
+    >>> s = summarize(r, ["phi"])
+    >>> round(s.peak, 6), s.settle, round(s.overshoot, 6)
+    (10.0, 3.0, 5.0)
+    """
+    if not isinstance(result, SimResult):
+        raise ParameterError(f"result must be a SimResult, got {type(result).__name__}")
+    tol = as_positive("tol_deg", tol_deg, "deg")
+    deg = np.degrees(result.stack(list(names)))
+    mag = np.abs(deg).max(axis=1)
+    outside = np.flatnonzero(mag > tol)
+    if len(outside) == 0:
+        settle: float | None = float(result.time[0])
+    elif outside[-1] == len(mag) - 1:
+        settle = None
+    else:
+        settle = float(result.time[outside[-1] + 1])
+    first = deg[:, 0]
+    i0 = int(np.argmax(np.abs(first)))
+    after = first[i0:]
+    overshoot = float(max(0.0, -after.min() if first[i0] > 0 else after.max()))
+    return ResponseSummary(peak=float(mag.max()), settle=settle, overshoot=overshoot,
+                           final=float(result[names[0]][-1]))
+
+
 @dataclass(frozen=True, eq=False)
 class ReportData:
     """Everything the full report shows, computed by :func:`collect_report`.
@@ -216,6 +281,9 @@ class ReportData:
         [N m], chosen so that the PD's predicted offset is 0.1 rad.
     pd_offset : float
         The PD's steady roll offset predicted by hand, ``tau / (Ixx Kp)`` [rad].
+    summaries : dict of str to ResponseSummary
+        ``"kick"`` (attitude, 1 deg band), ``"disturbance/<label>"`` (roll) and
+        ``"antiwindup/<label>"`` (yaw, 2 deg band).
     linearity : list of LinearityCheck
         The closed loop (anti-windup ``none``) against its exact linearisation after kicks of
         1 to 300 deg/s.
@@ -233,6 +301,7 @@ class ReportData:
     disturbance_torque: float
     pd_offset: float
     antiwindup: dict
+    summaries: dict
     linearity: list
     seed: int
     backend: str
@@ -287,5 +356,8 @@ def collect_report(params=None, *, seed: int = 1, backend: str = "auto", cache_d
           for name in ("none", "reset", "clamp", "back-calculation")}
     linearity = check_linearity(model, pid_controller(params, gains=g, antiwindup="none", period=period),
                                 backend=backend, cache_dir=cache_dir)
+    summaries = {"kick": summarize(kick)}
+    summaries.update({f"disturbance/{k}": summarize(r, ["phi"]) for k, r in disturbance.items()})
+    summaries.update({f"antiwindup/{k}": summarize(r, ["psi"], tol_deg=2.0) for k, r in aw.items()})
     return ReportData(hover=hover, kick=kick, disturbance=disturbance, disturbance_torque=tau, pd_offset=offset,
-                      antiwindup=aw, linearity=linearity, seed=seed, backend=kick.meta.get("backend", backend))
+                      antiwindup=aw, summaries=summaries, linearity=linearity, seed=seed, backend=kick.meta.get("backend", backend))

@@ -48,19 +48,8 @@ def _poly(tf) -> str:
     return f"({p(num)}) / ({p(den)})"
 
 
-def _peak(result, names) -> float:
-    return float(np.degrees(np.abs(result.stack(names)).max()))
-
-
-def _settle(result, names, tol_deg: float = 1.0) -> str:
-    """Time after which all ``names`` stay within ``tol_deg`` of zero."""
-    a = np.degrees(np.abs(result.stack(names))).max(axis=1)
-    outside = np.nonzero(a > tol_deg)[0]
-    if len(outside) == 0:
-        return f"{result.time[0]:.2f}"
-    if outside[-1] == len(a) - 1:
-        return "not within the run"
-    return f"{result.time[outside[-1] + 1]:.2f}"
+def _settle(summary) -> str:
+    return "not within the run" if summary.settle is None else f"{summary.settle:.2f}"
 
 
 def render_markdown(data: ReportData, figures: dict[str, str]) -> str:
@@ -124,8 +113,8 @@ def render_markdown(data: ReportData, figures: dict[str, str]) -> str:
               f"### The paper's kick (seed {data.seed}, backend {data.backend})", "",
               f"{k.meta.get('description', 'level hover, random initial body rates')}. Status: {k.status}"
               + (f" at {k.t_diverged:.3f} s ({k.message})" if not k.ok else "") + ". "
-              f"Peak attitude {_peak(k, ['phi', 'theta', 'psi']):.1f} deg; within 1 deg of level after "
-              f"{_settle(k, ['phi', 'theta', 'psi'])} s. Trajectory: `kick.csv`.", "",
+              f"Peak attitude {data.summaries['kick'].peak:.1f} deg; within 1 deg of level after "
+              f"{_settle(data.summaries['kick'])} s. Trajectory: `kick.csv`.", "",
               f"![Kick]({figures['kick']})", "",
               "### Where the linear model stops describing the flight", "",
               "The sampled closed loop (anti-windup `none`) linearised exactly about hover "
@@ -140,8 +129,8 @@ def render_markdown(data: ReportData, figures: dict[str, str]) -> str:
               f"(`I phi'' = tau - I (Kd phi' + Kp phi)`) settles at `tau / (Ixx Kp)` = {data.pd_offset:.3f} rad; "
               "an integral term should take the offset to zero.", "",
               "| controller | final roll [rad] | final / PD prediction |", "| --- | ---: | ---: |"]
-    for label, r in data.disturbance.items():
-        final = float(r["phi"][-1])
+    for label in data.disturbance:
+        final = data.summaries[f"disturbance/{label}"].final
         lines.append(f"| {label} | {final:.4f} | {final / data.pd_offset:.3f} |")
     lines += ["", "Without saturation `none` and `clamp` are the same controller, so their curves coincide. "
               "The paper's `reset` anti-windup zeroes the integrators whenever any exceeds 0.01, so under a "
@@ -154,10 +143,8 @@ def render_markdown(data: ReportData, figures: dict[str, str]) -> str:
               "| --- | --- | ---: | ---: | --- |"]
     for label, r in data.antiwindup.items():
         status = r.status if r.ok else f"{r.status} at {r.t_diverged:.2f} s"
-        psi = np.degrees(r["psi"])
-        i0 = int(np.argmax(np.abs(psi)))
-        over = float(max(0.0, -np.sign(psi[i0]) * (psi[i0:].min() if psi[i0] > 0 else psi[i0:].max())))
-        lines.append(f"| {label} | {status} | {abs(psi[i0]):.1f} | {over:.1f} | {_settle(r, ['psi'], 2.0)} |")
+        sm = data.summaries[f"antiwindup/{label}"]
+        lines.append(f"| {label} | {status} | {sm.peak:.1f} | {sm.overshoot:.1f} | {_settle(sm)} |")
     lines += ["", f"![Anti-windup]({figures['antiwindup']})", ""]
     return "\n".join(lines)
 
