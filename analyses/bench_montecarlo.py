@@ -6,13 +6,22 @@ controller and the RK4 step both at 1 ms for 10 s (10,000 steps per flight), mea
 side in one run:
 
 * the study end to end (:func:`symquad.sim.montecarlo.run_study`: drawing, the batched
-  compiled kernel on a thread pool, the table) on 2 threads and on 1;
+  compiled kernel on a thread pool, the table) on 2 threads and on 1, twice (``--cycles``), each
+  run between two runs of the hand-written C loop (sequentially on one core, on 2,000 of the
+  flights, scaled): this shared machine's speed moves by up to 1.7x within a run, and the
+  issue's target (12 s where the hand C takes 19 s) is a ratio to that loop, so each time is
+  also given against the hand C around it (numpy's too);
 * a numpy RK4 of the same closed loop vectorised over the same flights (arrays of all
   samples, a Python loop over the steps);
 * the hand-written C loop of plant and PID (``analyses/_yardsticks.py``) run sequentially on
-  one core, over a subset of the flights and scaled to all of them;
+  one core, over a subset of the flights that did not diverge and scaled to all of them, in
+  rounds interleaved with symquad's batch kernel (1 thread) on the same flights: the cost of
+  one flight as a ratio of wall times;
 * CasADi's ``map(N, "thread", 2)`` of the compiled single-flight rollout, over a subset:
   the alternative to symquad's ctypes kernel on a thread pool;
+* instructions per closed-loop step of one flight, symquad's batch kernel against the hand-written
+  C, counted by callgrind (``analyses/_instructions.py``; repeatable on a busy machine, where the
+  wall times are not);
 * peak memory (the process's maximum resident set after the study, before any baseline);
 * a repeated public call ``make_scenario("kick", seed=1).run()`` as a ratio to its kernel;
 * ``import symquad`` (``python -X importtime``, cumulative) against numpy and casadi.
@@ -45,12 +54,16 @@ import numpy as np
 from symquad import presets
 from symquad.controller import CONTROL_LAYOUT, pid_controller
 from symquad.params import unpack_params
+from symquad.codegen.batch_loop import compile_batch
+from symquad.sim.batch import DEFAULT_SETTLE_TOL, batch_kernel, metrics_monitor
+from symquad.sim.closed_loop import closed_loop_functions
 from symquad.sim.montecarlo import run_study
 from symquad.sim.runner import DEFAULT_THETA_LIMIT, closed_loop
 from symquad.sim.scenarios import make_scenario
 from symquad.sim.study import default_study, draw
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the shared yardsticks next to this script
+import _instructions  # noqa: E402
 from _yardsticks import build_hand_c  # noqa: E402
 
 __all__ = ["run", "report", "main", "numpy_batch_closed_loop"]
@@ -172,11 +185,87 @@ def _map_thread(study, params, m: int, cache: Path) -> tuple[float, np.ndarray]:
     return time.perf_counter() - t0, np.array(xa).T
 
 
+def _hand_all(dll, x0: np.ndarray, p: np.ndarray, c: np.ndarray, n: int) -> float:
+    """Wall time [s] of the hand-written C flying every flight, one after the other, on one core."""
+    out, wout = np.empty((n, 16)), np.empty((n, 4))
+    r = np.zeros((len(x0), 4))
+    r[:, 3] = x0[:, 2]  # the altitude setpoint: each flight's initial altitude, as in the study
+    ptr = lambda a: np.ascontiguousarray(a).ctypes.data_as(_D)  # noqa: E731
+    args = [(ptr(x0[i]), ptr(r[i]), ptr(p[i]), ptr(c[i])) for i in range(len(x0))]
+    t0 = time.perf_counter()
+    for a in args:
+        dll.hand_closed_loop(*a, n, ptr(out), ptr(wout))
+    return time.perf_counter() - t0
+
+
+def _same_flights(dll, cache: Path, x0: np.ndarray, p: np.ndarray, c: np.ndarray, n: int,
+                  rounds: int = 5) -> tuple[float, float, np.ndarray]:
+    """Wall time [s] of the hand-written C and of symquad's batch kernel (1 thread) over the same flights.
+
+    The flights are split into ``rounds`` groups, each flown by the hand C and then by the kernel,
+    so a change in the machine's speed during the run falls on both alike. Returns the two totals
+    and the hand C's final states.
+    """
+    kernel, _ = batch_kernel("reset", 1, cache_dir=cache)
+    out, wout = np.empty((n, 16)), np.empty((n, 4))
+    ptr = lambda a: np.ascontiguousarray(a).ctypes.data_as(_D)  # noqa: E731
+    hand_final = np.empty((len(x0), 12))
+    hand_s = kernel_s = 0.0
+    for rows in np.array_split(np.arange(len(x0)), min(rounds, len(x0))):
+        r = np.zeros((len(rows), 4))
+        r[:, 3] = x0[rows, 2]  # the altitude setpoint: each flight's initial altitude, as in the study
+        keep = [(ptr(x0[i]), ptr(r[j]), ptr(p[i]), ptr(c[i])) for j, i in enumerate(rows)]
+        t0 = time.perf_counter()
+        for j, args in enumerate(keep):
+            dll.hand_closed_loop(*args, n, ptr(out), ptr(wout))
+            hand_final[rows[j]] = out[-1, :12]
+        hand_s += time.perf_counter() - t0
+        xa0 = np.hstack([x0[rows], np.zeros((len(rows), kernel.nx - x0.shape[1]))])
+        job = kernel.job(xa0, [r, np.zeros(6), p[rows], c[rows]], np.zeros(kernel.nm), [DEFAULT_SETTLE_TOL, n], n,
+                         guard_index=7, guard_limit=DEFAULT_THETA_LIMIT)
+        t0 = time.perf_counter()
+        kernel.run(job, threads=1)
+        kernel_s += time.perf_counter() - t0
+    return hand_s, kernel_s, hand_final
+
+
+def _instruction_counts(folder: Path, cache: Path, x0: np.ndarray, p: np.ndarray, c: np.ndarray, n: int) -> dict:
+    """Instructions per step (callgrind) of one flight: symquad's batch kernel and the hand-written C.
+
+    ``build_hand_c`` must have built ``folder / "hand.so"``. The flight: ``x0``, plant ``p`` and
+    controller vector ``c``, altitude setpoint its initial altitude, no disturbance.
+    """
+    kernel, _ = batch_kernel("reset", 1, cache_dir=cache)
+    counter = _instructions.build_counter(folder)
+    r = np.array([0.0, 0.0, 0.0, x0[2]])
+    xa0 = np.concatenate([x0, np.zeros(kernel.nx - len(x0))])
+    inputs = [r, np.zeros(6), p, c]
+    extra = [kernel.name + "_batch", str(kernel.nx), str(kernel.nm), str(7), repr(DEFAULT_THETA_LIMIT),
+             *[str(len(a)) for a in inputs]]
+    mon = [np.zeros(kernel.nm), np.array([DEFAULT_SETTLE_TOL, n])]
+    # the same driver and step with a monitor that keeps its state: what the metrics cost
+    step = closed_loop_functions("reset", 1, 1, in_process=False)["cl_step"]
+    full = metrics_monitor(step)
+    sym = [ca.SX.sym(full.name_in(i), full.sparsity_in(i)) for i in range(full.n_in())]
+    keep = compile_batch(step, ca.Function("no_metrics", sym, [sym[0]], full.name_in(), ["m_next"]),
+                         name="bench_no_metrics", cache_dir=cache)
+    data = [xa0, *inputs, *mon]
+    return {"n": n,
+            "kernel": _instructions.per_step(counter, "batch", kernel.library, data, n, extra),
+            "no_metrics": _instructions.per_step(counter, "batch", keep.library, data, n,
+                                                 [keep.name + "_batch", *extra[1:]]),
+            "hand": _instructions.per_step(counter, "hand", folder / "hand.so", [x0, r, p, c], n, [str(len(p))])}
+
+
 def presets_model(params):
     from symquad.model import build_model
 
     return build_model(params)
 
+
+#: The issue's wall-time target [s] for 10,000 flights on 2 threads, and the hand-written C loop's
+#: sequential time [s] it assumed for the same work on this machine: the target is their ratio.
+TARGET_S, ISSUE_HAND_S = 12.0, 19.0
 
 _SPIN = "import time\nt = time.perf_counter()\ns = 0\nfor i in range({n}): s += i\nprint(time.perf_counter() - t)"
 
@@ -197,23 +286,51 @@ def parallel_capacity(n: int = 10_000_000) -> float:
 
 
 def run(samples: int = 10_000, t_final: float = 10.0, hand_flights: int = 500, map_flights: int = 200,
-        numpy_samples: int | None = None, repeats: int = 5, cache_dir: Path | None = None) -> dict:
+        numpy_samples: int | None = None, repeats: int = 5, cache_dir: Path | None = None, cycles: int = 2,
+        hand_sample: int = 2000) -> dict:
     """Run the benchmark; returns the figures (seconds, bytes) and the agreement of the implementations."""
     params = presets.gibiansky()
     study = default_study(samples=samples, t_final=t_final, controller_dt=1e-3, seed=1)
     n = int(round(t_final / 1e-3))
+    spin = 10_000_000 if samples >= 1000 else 1_000_000
     res: dict = {"samples": samples, "t_final": t_final, "n_steps": n, "load_before": os.getloadavg(),
-                 "parallel_capacity": parallel_capacity(10_000_000 if samples >= 1000 else 1_000_000)}
+                 "parallel_capacity": [parallel_capacity(spin)]}
     with tempfile.TemporaryDirectory() as tmp:
         cache = Path(cache_dir) if cache_dir else Path(tmp) / "cache"
         run_study(default_study(samples=2, t_final=0.01, controller_dt=1e-3), params, cache_dir=cache)  # compile
-        t0 = time.perf_counter()
-        two = run_study(study, params, threads=2, cache_dir=cache)
-        res["study_2_threads_s"] = time.perf_counter() - t0
-        res["peak_rss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-        t0 = time.perf_counter()
-        one = run_study(study, params, threads=1, cache_dir=cache)
-        res["study_1_thread_s"] = time.perf_counter() - t0
+        d = draw(study, params)
+        ctl = pid_controller(params, period=1e-3)
+        c = np.tile(ctl.vector(), (samples, 1))
+        c[:, CONTROL_LAYOUT.slice("gains")] = d.gains
+        dll = build_hand_c(Path(tmp))
+        hs = min(hand_sample, samples)
+
+        def hand() -> float:  # the hand C on the first hs flights, scaled to all: this machine's speed now
+            return _hand_all(dll, d.x0[:hs], d.params[:hs], c[:hs], n) * samples / hs
+
+        # each study run between two runs of the hand-written C, in `cycles` rounds: the machine's speed
+        # moves by up to 1.7x within a run, and the issue's target (12 s where the hand C takes 19 s) is a
+        # ratio to that loop
+        res["cycles"], res["hand_sample"] = [], hs
+        marks = [hand()]
+        for _ in range(cycles):
+            t0 = time.perf_counter()
+            two = run_study(study, params, threads=2, cache_dir=cache)
+            t_two = time.perf_counter() - t0
+            marks.append(hand())
+            res["peak_rss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+            t0 = time.perf_counter()
+            one = run_study(study, params, threads=1, cache_dir=cache)
+            t_one = time.perf_counter() - t0
+            marks.append(hand())
+            res["cycles"].append({"two": t_two, "one": t_one, "hand_two": (marks[-3] + marks[-2]) / 2,
+                                  "hand_one": (marks[-2] + marks[-1]) / 2})
+        res["study_2_threads_s"] = statistics.median(cy["two"] for cy in res["cycles"])
+        res["study_1_thread_s"] = statistics.median(cy["one"] for cy in res["cycles"])
+        res["ratio_two"] = statistics.median(cy["two"] / cy["hand_two"] for cy in res["cycles"])
+        res["ratio_one"] = statistics.median(cy["one"] / cy["hand_one"] for cy in res["cycles"])
+        res["hand_marks_s"] = marks
+        res["parallel_capacity"].append(parallel_capacity(spin))  # the host's share may change during the run
         res["same_1_2_threads"] = all(np.array_equal(one.columns[k], two.columns[k],
                                                      equal_nan=one.columns[k].dtype.kind == "f") for k in one.columns)
         res["success_rate"] = float(two.success.mean())
@@ -222,32 +339,26 @@ def run(samples: int = 10_000, t_final: float = 10.0, hand_flights: int = 500, m
                                  ("x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "wx", "wy", "wz")])
         ok = two.columns["status"] == "ok"
 
-        d = draw(study, params)
-        ctl = pid_controller(params, period=1e-3)
-        c = np.tile(ctl.vector(), (samples, 1))
-        c[:, CONTROL_LAYOUT.slice("gains")] = d.gains
         m = samples if numpy_samples is None else min(numpy_samples, samples)
         t0 = time.perf_counter()
         np_final = numpy_batch_closed_loop(d.x0[:m], d.params[:m], c[:m], n)
         res["numpy_s"] = (time.perf_counter() - t0) * samples / m
+        marks.append(hand())
+        res["ratio_numpy"] = res["numpy_s"] / ((marks[-2] + marks[-1]) / 2)  # against the hand C around it
         res["numpy_samples"] = m
         res["diff_numpy"] = float(np.abs(np_final[ok[:m]] - final[:m][ok[:m]]).max())
 
-        dll = build_hand_c(Path(tmp))
-        hf = min(hand_flights, samples)
-        out, wout = np.empty((n, 16)), np.empty((n, 4))
-        r = np.ascontiguousarray([0.0, 0.0, 0.0, 10.0])
-        rows = [(np.ascontiguousarray(d.x0[i]), np.ascontiguousarray(d.params[i]), np.ascontiguousarray(c[i]))
-                for i in range(hf)]
-        hand_final = np.empty((hf, 12))
-        ptr = lambda a: a.ctypes.data_as(_D)  # noqa: E731
-        t0 = time.perf_counter()
-        for i, (x0, p, cv) in enumerate(rows):
-            dll.hand_closed_loop(ptr(x0), ptr(r), ptr(p), ptr(cv), n, ptr(out), ptr(wout))
-            hand_final[i] = out[-1, :12]
-        res["hand_per_flight_s"] = (time.perf_counter() - t0) / hf
-        res["hand_flights"] = hf
-        res["diff_hand"] = float(np.abs(hand_final[ok[:hf]] - final[:hf][ok[:hf]]).max())
+        flights = np.flatnonzero(ok)[:hand_flights]  # flights that did not diverge: both fly every step
+        hand_s, kernel_s, hand_final = _same_flights(dll, cache, d.x0[flights], d.params[flights], c[flights], n)
+        res["hand_per_flight_s"] = hand_s / len(flights)
+        res["kernel_per_flight_s"] = kernel_s / len(flights)
+        res["hand_flights"] = len(flights)
+        res["diff_hand"] = float(np.abs(hand_final - final[flights]).max())
+
+        res["instructions"] = None
+        if ok.any() and _instructions.valgrind():
+            i0 = int(np.argmax(ok))  # the first flight that did not diverge
+            res["instructions"] = _instruction_counts(Path(tmp), cache, d.x0[i0], d.params[i0], c[i0], min(n, 2000))
 
         mf = min(map_flights, samples)
         res["map_thread_s"], map_final = _map_thread(study, params, mf, cache)
@@ -266,17 +377,22 @@ def report(res: dict) -> str:
     """The Markdown table of a :func:`run` result."""
     n, steps = res["samples"], res["n_steps"]
     two, one = res["study_2_threads_s"], res["study_1_thread_s"]
-    hand_all = res["hand_per_flight_s"] * n
-    per_one = one / n
     gib = res["peak_rss_bytes"] / 2**30
     imp = res["imports_s"]
+    scaled = TARGET_S / ISSUE_HAND_S  # the issue's 12 s where the hand-written C takes 19 s
+    r2, r1, rn = res["ratio_two"], res["ratio_one"], res["ratio_numpy"]
+    marks = res["hand_marks_s"]
+    k = len(res["cycles"])
     rows = [
-        (f"study end to end, 2 threads ({n} flights)", two, "<= 12 s", two <= 12.0),
-        ("study end to end, 1 thread", one, "", None),
+        (f"study end to end, 2 threads ({n} flights; median of {k})", two,
+         f"<= {TARGET_S:g} s where the hand C takes {ISSUE_HAND_S:g} s, i.e. <= {scaled:.2f}x the hand C "
+         f"around it: {r2:.2f}x", r2 <= scaled),
+        (f"study end to end, 1 thread (median of {k})", one, f"{r1:.2f}x the hand C around it", None),
+        (f"hand-written C loop, sequential on one core (timed on {res['hand_sample']} flights, scaled), before, "
+         f"between and after the runs", statistics.median(marks), ", ".join(f"{t:.1f}" for t in marks) + " s", None),
         (f"numpy RK4 vectorised over the flights (timed on {res['numpy_samples']}, scaled)", res["numpy_s"],
-         f">= 4x the study: {res['numpy_s'] / two:.1f}x", res["numpy_s"] >= 4 * two),
-        (f"hand-written C loop, sequential on one core (timed on {res['hand_flights']}, scaled)", hand_all,
-         "about 19 s on this machine when idle", None),
+         f">= 4x the study: {rn / r2:.1f}x (each against the hand C around it; {res['numpy_s'] / two:.1f}x in "
+         f"wall times)", rn >= 4 * r2),
         (f"CasADi map(N, 'thread', 2) of the compiled rollout (timed on {res['map_flights']}, scaled)",
          res["map_thread_s"] * n / res["map_flights"], "", None),
     ]
@@ -288,8 +404,10 @@ def report(res: dict) -> str:
         f"Machine: {platform.machine()}, {res['cores']} cores, Python {platform.python_version()}, "
         f"casadi {ca.__version__}. **Contention:** load average {res['load_before'][0]:.2f} before and "
         f"{res['load_after'][0]:.2f} after the run. **Parallel capacity:** two CPU-bound processes run "
-        f"{res['parallel_capacity']:.2f}x the work of one here (2.00 on two free cores), which bounds the "
-        f"1 -> 2 thread speed-up below; the hand-written C loop's time is this machine's speed today.",
+        f"{res['parallel_capacity'][0]:.2f}x the work of one here just before the studies and "
+        f"{res['parallel_capacity'][1]:.2f}x just after (2.00 on two free cores; it moves between 1.2 and 2.0 "
+        f"on this shared host), which bounds the 1 -> 2 thread speed-up below; the hand-written C loop's time "
+        f"is this machine's speed today.",
         "",
         "| what | wall time [s] | target | met |",
         "| --- | ---: | --- | --- |",
@@ -300,8 +418,12 @@ def report(res: dict) -> str:
         "",
         "| figure | value | target | met |",
         "| --- | ---: | --- | --- |",
-        f"| cost of one flight (1 thread) / hand-written C | {per_one / res['hand_per_flight_s']:.2f}x | about 1x | |",
-        f"| speed-up 1 -> 2 threads | {one / two:.2f}x | 2 cores | |",
+        f"| cost of one flight / hand-written C (wall time, the same {res['hand_flights']} flights, interleaved) | "
+        f"{res['kernel_per_flight_s'] / res['hand_per_flight_s']:.2f}x | about 1x | "
+        f"{'yes' if res['kernel_per_flight_s'] <= 1.05 * res['hand_per_flight_s'] else 'NO'} |",
+        _instruction_row(res.get("instructions")),
+        f"| speed-up 1 -> 2 threads (each against the hand C around it) | {r1 / r2:.2f}x | the parallel capacity, {min(res['parallel_capacity']):.2f}x to "
+        f"{max(res['parallel_capacity']):.2f}x | |",
         f"| peak memory (max RSS of this process after the study) | {gib:.3f} GiB | < 1 GiB | "
         f"{'yes' if gib < 1 else 'NO'} |",
         f"| repeated `make_scenario('kick', seed=1).run()` / its kernel | {res['call_s'] / res['kernel_s']:.2f}x "
@@ -327,6 +449,16 @@ def report(res: dict) -> str:
     return "\n".join(lines)
 
 
+def _instruction_row(ins: dict | None) -> str:
+    if not ins:
+        return "| instructions per step, one flight (callgrind): not counted (valgrind not found) | | about 1x | |"
+    ratio = ins["kernel"] / ins["hand"]
+    return (f"| instructions per step, one flight (callgrind, {ins['n']} and {2 * ins['n']} steps): symquad's kernel "
+            f"{ins['kernel']:.0f} / hand-written C {ins['hand']:.0f} (the kernel without its metrics monitor: "
+            f"{ins['no_metrics']:.0f}, {ins['no_metrics'] / ins['hand']:.2f}x; the hand C computes no metrics) | "
+            f"{ratio:.2f}x | about 1x | {'yes' if ratio <= 1.05 else 'NO'} |")
+
+
 def main(argv=None) -> int:
     """Command line: run the benchmark and write ``bench_montecarlo.md`` into ``--out``."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -336,14 +468,16 @@ def main(argv=None) -> int:
     ap.add_argument("--map-flights", type=int, default=200, help="flights CasADi's map is timed on")
     ap.add_argument("--numpy-samples", type=int, default=None, help="flights numpy is timed on (default all)")
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--cycles", type=int, default=2, help="runs of each study, each between runs of the hand C")
     ap.add_argument("--quick", action="store_true", help="tiny sizes (seconds), for the test suite")
     ap.add_argument("--cache-dir", default=None, help="compile cache (default: a temporary folder)")
     ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "reports"))
     args = ap.parse_args(argv)
     if args.quick:
         args.samples, args.t_final, args.hand_flights, args.map_flights, args.repeats = 40, 0.2, 10, 8, 2
+        args.cycles = 1
     res = run(args.samples, args.t_final, args.hand_flights, args.map_flights, args.numpy_samples, args.repeats,
-              Path(args.cache_dir) if args.cache_dir else None)
+              Path(args.cache_dir) if args.cache_dir else None, args.cycles)
     text = report(res)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -110,6 +110,23 @@ def test_substeps_and_threads_do_not_change_a_flight(cache):
         assert np.array_equal(one.final_state[i, :12], single.states[-1])
 
 
+def test_default_compiler_flags_do_not_change_a_flight(tmp_path, monkeypatch):
+    # DEFAULT_FLAGS add -fno-math-errno and -fno-semantic-interposition for speed; its comment says that
+    # neither changes a computed value: the same flights compiled with plain -O3 give the same bits
+    from symquad.codegen import _build
+
+    x0, params, gains, design, dist = _flights(7, seed=0)  # flight 3 diverges
+    kw = dict(params=params, controller_params=design, gains=gains, disturbances=dist, backend="compiled")
+    fast = simulate_batch(MODEL, pid_controller(P), x0, 2.0, cache_dir=tmp_path / "default", **kw)
+    assert "-fno-semantic-interposition" in _build.DEFAULT_FLAGS
+    monkeypatch.setattr(_build, "DEFAULT_FLAGS", ("-O3", "-fPIC", "-shared"))
+    plain = simulate_batch(MODEL, pid_controller(P), x0, 2.0, cache_dir=tmp_path / "plain", **kw)
+    assert fast.status.tolist() == plain.status.tolist() and "diverged" in fast.status
+    assert np.array_equal(fast.final_state, plain.final_state)
+    for name in METRICS:
+        assert np.array_equal(fast.metrics[name], plain.metrics[name])
+
+
 def test_virtual_machine_kernel_agrees_with_compiled(cache):
     x0, params, gains, design, dist = _flights(4, seed=2)
     ctl = pid_controller(P)

@@ -42,8 +42,14 @@ __all__ = ["build_library", "load_or_rebuild", "casadi_source", "check_name", "c
            "last_line", "DEFAULT_FLAGS", "LINK_FLAGS", "CACHE_ENV", "COMPILE_TIMEOUT",
            "LIB_SUFFIX", "IDENT"]
 
-#: Compiler flags used unless the caller gives others.
-DEFAULT_FLAGS: tuple[str, ...] = ("-O3", "-fPIC", "-shared")
+#: Compiler flags used unless the caller gives others. Neither extra flag changes a computed
+#: value: ``-fno-math-errno`` lets ``sqrt`` be one instruction (no ``errno`` to set), and
+#: ``-fno-semantic-interposition`` lets the compiler inline the generated helpers
+#: (``casadi_fmax``, ``casadi_sq``, ...) and the step into the batch driver, which ``-fPIC``
+#: alone forbids (an exported function could be replaced at load time). Together about 5 % fewer
+#: instructions per closed-loop step (``analyses/bench_montecarlo.py``). No ``-march=native`` and
+#: no ``-ffast-math``: both change results between machines or from the in-process Functions.
+DEFAULT_FLAGS: tuple[str, ...] = ("-O3", "-fno-math-errno", "-fno-semantic-interposition", "-fPIC", "-shared")
 #: Libraries linked after the source file.
 LINK_FLAGS: tuple[str, ...] = ("-lm",)
 #: Environment variable that overrides the cache folder.

@@ -18,7 +18,8 @@ caller picks a backend by name (:func:`load_functions`).
 
 Cache folder: the ``cache_dir`` argument, else ``$SYMQUAD_CACHE_DIR``, else
 ``$XDG_CACHE_HOME/symquad``, else ``~/.cache/symquad``. Compiler: the ``compiler``
-argument, else ``$CC``, else ``cc``, else ``gcc``; flags ``-O3 -fPIC -shared`` and ``-lm``.
+argument, else ``$CC``, else ``cc``, else ``gcc``; flags :data:`DEFAULT_FLAGS` (``-O3 -fno-math-errno
+-fno-semantic-interposition -fPIC -shared``) and ``-lm``.
 Builds are written to a temporary file and renamed into place under a file lock, so
 concurrent builds of one model all end with one valid library; a library whose recorded
 SHA-256 does not match, or that fails to load, is rebuilt (:mod:`symquad.codegen._build`). For
