@@ -162,6 +162,28 @@ def test_batch_driver_stops_where_the_analytic_answer_says(tmp_path):
         assert job.trajectories[1, :3, 0].tolist() == [1.0, 1.5 ** 2, 1.5 ** 4]
 
 
+def test_batch_library_reads_every_pointer_and_refuses_a_null_input(tmp_path):
+    # assume_pointers drops CasADi's null tests (arg[i]? arg[i][j] : 0); the closed loop's batch source has
+    # none left, so a changed CasADi output format would show here, and the driver refuses a null input
+    import ctypes
+
+    from symquad.sim.batch import batch_kernel
+
+    kernel, used = batch_kernel("reset", 1, backend="compiled", cache_dir=tmp_path)
+    (source,) = tmp_path.glob(kernel.name + "_*.c")
+    text = source.read_text()
+    assert used == "compiled" and "]? arg[" not in text and "!=0) res[" not in text
+    assert text.count("arg[4][") > 20  # the controller vector c is still read, directly
+    job = kernel.job(np.zeros((1, kernel.nx)), [np.zeros(4), np.zeros(6), MODEL.p0, pid_controller(P).vector()],
+                     np.zeros(kernel.nm), [TOL, 3], 3)
+    ptrs = (ctypes.c_void_p * 5)(None, job.inputs[0].ctypes.data, None, job.inputs[2].ctypes.data,
+                                 job.inputs[3].ctypes.data)
+    flag = kernel._fn(0, 1, 3, job.x0.ctypes.data, ptrs, (ctypes.c_longlong * 5)(), job.m0.ctypes.data,
+                      job.q.ctypes.data, -1, math.inf, job.x_final.ctypes.data, job.m_final.ctypes.data,
+                      job.steps.ctypes.data, job.status.ctypes.data, None, 1, 0)
+    assert flag == 5  # a null input (the disturbance), not a read through a null pointer
+
+
 def test_metrics_only_keeps_memory_bounded(cache):
     n = 2000
     x0 = np.zeros((n, 12))

@@ -30,6 +30,7 @@ from __future__ import annotations
 import ctypes
 import math
 import os
+import re
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,7 +47,7 @@ from ._templates import read_template
 from .driver_loop import _check_step, _load_dll, _renamed
 
 __all__ = ["compile_batch", "batch_in_process", "CompiledBatch", "InProcessBatch", "BatchJob", "STATUS",
-           "TEMPLATES", "default_threads"]
+           "TEMPLATES", "default_threads", "assume_pointers"]
 
 #: The driver's template files (C, header) in ``templates/``.
 TEMPLATES: tuple[str, str] = ("batch_loop.c.in", "batch_loop.h.in")
@@ -307,7 +308,7 @@ class CompiledBatch(_Kernel):
                         job.stride or 1, 0 if traj is None else traj.shape[1])
         if flag:
             raise CodegenError(f"generated batch driver {self.name}_batch failed (code {flag}: "
-                               f"{ {2: 'out of memory', 3: 'no memory object', 4: 'a _work call failed'}.get(flag)})")
+                               f"{ {2: 'out of memory', 3: 'no memory object', 4: 'a _work call failed', 5: 'a null input'}.get(flag)})")
 
 
 class InProcessBatch(_Kernel):
@@ -369,6 +370,27 @@ def _step_source(step: ca.Function, symbol: str) -> tuple[list[ca.Function], str
     return [_renamed(step, symbol)], "", ""
 
 
+_ARG_TEST = re.compile(r"arg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0")
+_RES_TEST = re.compile(r"if \(res\[(\d+)\]!=0\) (res\[\1\]\[\d+\]=)")
+
+
+def assume_pointers(c_text: str) -> str:
+    """CasADi's generated C for SX Functions without its tests for null argument and result pointers.
+
+    CasADi lets a caller pass a null pointer for an all-zero input or an unwanted output, so
+    every read is ``arg[i]? arg[i][j] : 0`` and every write ``if (res[i]!=0) res[i][j]=...``:
+    about 3 % of a closed-loop step's instructions. The batch driver passes every pointer (it
+    refuses a null input), so in its library the tests are dropped. Only for SX Functions, whose
+    code calls no other Function with a null pointer of its own.
+
+    Examples
+    --------
+    >>> assume_pointers("a0=arg[2]? arg[2][5] : 0; if (res[0]!=0) res[0][1]=a0;")
+    'a0=arg[2][5]; res[0][1]=a0;'
+    """
+    return _RES_TEST.sub(r"\2", _ARG_TEST.sub(r"arg[\1][\2]", c_text))
+
+
 def compile_batch(step: ca.Function, monitor: ca.Function, *, name: str, cache_dir=None, compiler=None,
                   flags=None) -> CompiledBatch:
     """Generate, compile (or load from the cache) and load the batch driver of ``step`` and ``monitor``.
@@ -413,7 +435,10 @@ def compile_batch(step: ca.Function, monitor: ca.Function, *, name: str, cache_d
     name = check_name(name)
     step_symbol, mon_symbol = name + "_step", name + "_mon"
     extra, c_step, h_step = _step_source(step, step_symbol)
-    c_text, h_text = casadi_source(extra + [_renamed(monitor, mon_symbol)], name)
+    generated = extra + [_renamed(monitor, mon_symbol)]
+    c_text, h_text = casadi_source(generated, name)
+    if all(fn.is_a("SXFunction") for fn in generated):
+        c_text = assume_pointers(c_text)
     values = dict(p=name, step=step_symbol, mon=mon_symbol, nin=step.n_in(), nout=step.n_out(), nx=step.numel_in(0),
                   nm=monitor.numel_in(0), numel_out=", ".join(str(step.numel_out(j)) for j in range(step.n_out())))
     c_batch, h_batch = (Template(read_template(t)).substitute(values) for t in TEMPLATES)
