@@ -422,8 +422,8 @@ def report(res: dict) -> str:
         f"{res['kernel_per_flight_s'] / res['hand_per_flight_s']:.2f}x | about 1x | "
         f"{'yes' if res['kernel_per_flight_s'] <= 1.05 * res['hand_per_flight_s'] else 'NO'} |",
         _instruction_row(res.get("instructions")),
-        f"| speed-up 1 -> 2 threads (each against the hand C around it) | {r1 / r2:.2f}x | the parallel capacity, {min(res['parallel_capacity']):.2f}x to "
-        f"{max(res['parallel_capacity']):.2f}x | |",
+        f"| speed-up 1 -> 2 threads (each against the hand C around it) | {r1 / r2:.2f}x | the parallel capacity, "
+        f"{min(res['parallel_capacity']):.2f}x to {max(res['parallel_capacity']):.2f}x | |",
         f"| peak memory (max RSS of this process after the study) | {gib:.3f} GiB | < 1 GiB | "
         f"{'yes' if gib < 1 else 'NO'} |",
         f"| repeated `make_scenario('kick', seed=1).run()` / its kernel | {res['call_s'] / res['kernel_s']:.2f}x "

@@ -307,8 +307,8 @@ class CompiledBatch(_Kernel):
                         job.steps.ctypes.data, job.status.ctypes.data, None if traj is None else traj.ctypes.data,
                         job.stride or 1, 0 if traj is None else traj.shape[1])
         if flag:
-            raise CodegenError(f"generated batch driver {self.name}_batch failed (code {flag}: "
-                               f"{ {2: 'out of memory', 3: 'no memory object', 4: 'a _work call failed', 5: 'a null input'}.get(flag)})")
+            why = {2: "out of memory", 3: "no memory object", 4: "a _work call failed", 5: "a null input"}.get(flag)
+            raise CodegenError(f"generated batch driver {self.name}_batch failed (code {flag}: {why})")
 
 
 class InProcessBatch(_Kernel):
