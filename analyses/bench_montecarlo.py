@@ -464,7 +464,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=10_000)
     ap.add_argument("--t-final", type=float, default=10.0, help="flight duration [s]")
-    ap.add_argument("--hand-flights", type=int, default=500, help="flights the hand-written C is timed on")
+    ap.add_argument("--hand-flights", type=int, default=500,
+                    help="flights (that do not diverge) the kernel and the hand C fly in alternating rounds")
     ap.add_argument("--map-flights", type=int, default=200, help="flights CasADi's map is timed on")
     ap.add_argument("--numpy-samples", type=int, default=None, help="flights numpy is timed on (default all)")
     ap.add_argument("--repeats", type=int, default=5)
