@@ -15,6 +15,7 @@ step with start-up, loading and the first-call costs cancelled.
 
 * :func:`valgrind` - the ``valgrind`` executable or None;
 * :func:`build_counter` - compile :data:`COUNTER_C`;
+* :func:`fly` - one flight through the counter, natively (what it prints);
 * :func:`per_step` - instructions per step of one flight.
 """
 
@@ -30,7 +31,7 @@ import numpy as np
 
 from symquad.codegen.generate import resolve_compiler
 
-__all__ = ["COUNTER_C", "valgrind", "build_counter", "per_step"]
+__all__ = ["COUNTER_C", "valgrind", "build_counter", "fly", "per_step"]
 
 #: The counting program. ``counter batch LIB SYMBOL N DATA NX NM GUARD_INDEX GUARD_LIMIT SIZE_1 ...``
 #: reads x0 (NX), the inputs (SIZE_1, ...), m0 (NM) and q (2) from DATA (float64, in that order);
@@ -122,6 +123,28 @@ def _collected(argv: Sequence[str]) -> int:
     return int(found.group(1))
 
 
+def _argv(counter: Path, mode: str, library: Path, arrays: Sequence[np.ndarray], n: int,
+          extra: Sequence[str]) -> list[str]:
+    """Write ``arrays`` to the data file next to ``counter``; the command line that flies ``n`` steps."""
+    data = Path(counter).with_name(f"{mode}.bin")
+    np.concatenate([np.ravel(a).astype(float) for a in arrays]).tofile(data)
+    if mode == "batch":
+        return [str(counter), "batch", str(library), extra[0], str(n), str(data), *extra[1:]]
+    return [str(counter), "hand", str(library), str(n), str(data), *extra]
+
+
+def fly(counter: Path, mode: str, library: Path, arrays: Sequence[np.ndarray], n: int,
+        extra: Sequence[str] = ()) -> list[float]:
+    """Fly ``n`` steps natively (no valgrind); what the counter prints, as numbers.
+
+    ``batch``: flag, status, steps, the final x; ``hand``: the final x.
+    """
+    run = subprocess.run(_argv(counter, mode, library, arrays, n, extra), capture_output=True, text=True)
+    if run.returncode:
+        raise RuntimeError(f"the counter failed ({run.returncode}): {run.stdout}{run.stderr}")
+    return [float(v) for v in run.stdout.split()]
+
+
 def per_step(counter: Path, mode: str, library: Path, arrays: Sequence[np.ndarray], n: int,
              extra: Sequence[str] = ()) -> float:
     """Instructions per step of one flight: ``(count(2 n) - count(n)) / n``.
@@ -130,14 +153,5 @@ def per_step(counter: Path, mode: str, library: Path, arrays: Sequence[np.ndarra
     sizes, the arguments after DATA) or ``"hand"`` (``extra``: the size of ``p``); ``arrays`` are
     written one after the other to the data file next to ``counter``.
     """
-    data = Path(counter).with_name(f"{mode}.bin")
-    np.concatenate([np.ravel(a).astype(float) for a in arrays]).tofile(data)
-
-    def count(steps: int) -> int:
-        if mode == "batch":
-            argv = [str(counter), "batch", str(library), extra[0], str(steps), str(data), *extra[1:]]
-        else:
-            argv = [str(counter), "hand", str(library), str(steps), str(data), *extra]
-        return _collected(argv)
-
-    return (count(2 * n) - count(n)) / n
+    counts = [_collected(_argv(counter, mode, library, arrays, steps, extra)) for steps in (n, 2 * n)]
+    return (counts[1] - counts[0]) / n

@@ -53,6 +53,7 @@ import numpy as np
 
 from symquad import presets
 from symquad.controller import CONTROL_LAYOUT, pid_controller
+from symquad.model import STATE_LABELS
 from symquad.params import unpack_params
 from symquad.codegen.batch_loop import compile_batch
 from symquad.sim.batch import DEFAULT_SETTLE_TOL, batch_kernel, metrics_monitor
@@ -66,9 +67,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # the shared yardstick
 import _instructions  # noqa: E402
 from _yardsticks import build_hand_c  # noqa: E402
 
-__all__ = ["run", "report", "main", "numpy_batch_closed_loop"]
+__all__ = ["run", "report", "main", "numpy_batch_closed_loop", "counter_cases"]
 
 _D = ctypes.POINTER(ctypes.c_double)
+_THETA = STATE_LABELS.index("theta")  # the state the divergence guard bounds
 
 
 def numpy_batch_closed_loop(x0: np.ndarray, p: np.ndarray, c: np.ndarray, n: int) -> np.ndarray:
@@ -185,16 +187,27 @@ def _map_thread(study, params, m: int, cache: Path) -> tuple[float, np.ndarray]:
     return time.perf_counter() - t0, np.array(xa).T
 
 
-def _hand_all(dll, x0: np.ndarray, p: np.ndarray, c: np.ndarray, n: int) -> float:
-    """Wall time [s] of the hand-written C flying every flight, one after the other, on one core."""
-    out, wout = np.empty((n, 16)), np.empty((n, 4))
+def _setpoints(x0: np.ndarray) -> np.ndarray:
+    """The setpoints (phi, theta, psi, z) of each flight as the study flies it: level, at its initial altitude."""
     r = np.zeros((len(x0), 4))
-    r[:, 3] = x0[:, 2]  # the altitude setpoint: each flight's initial altitude, as in the study
+    r[:, 3] = x0[:, 2]
+    return r
+
+
+def _hand_all(dll, x0: np.ndarray, p: np.ndarray, c: np.ndarray, n: int, final: np.ndarray | None = None) -> float:
+    """Wall time [s] of the hand-written C flying every flight, one after the other, on one core.
+
+    ``final`` (len(x0), 12), if given, receives each flight's last state.
+    """
+    out, wout = np.empty((n, 16)), np.empty((n, 4))
+    r = _setpoints(x0)
     ptr = lambda a: np.ascontiguousarray(a).ctypes.data_as(_D)  # noqa: E731
     args = [(ptr(x0[i]), ptr(r[i]), ptr(p[i]), ptr(c[i])) for i in range(len(x0))]
     t0 = time.perf_counter()
-    for a in args:
+    for i, a in enumerate(args):
         dll.hand_closed_loop(*a, n, ptr(out), ptr(wout))
+        if final is not None:
+            final[i] = out[-1, :12]
     return time.perf_counter() - t0
 
 
@@ -207,54 +220,55 @@ def _same_flights(dll, cache: Path, x0: np.ndarray, p: np.ndarray, c: np.ndarray
     and the hand C's final states.
     """
     kernel, _ = batch_kernel("reset", 1, cache_dir=cache)
-    out, wout = np.empty((n, 16)), np.empty((n, 4))
-    ptr = lambda a: np.ascontiguousarray(a).ctypes.data_as(_D)  # noqa: E731
     hand_final = np.empty((len(x0), 12))
     hand_s = kernel_s = 0.0
     for rows in np.array_split(np.arange(len(x0)), min(rounds, len(x0))):
-        r = np.zeros((len(rows), 4))
-        r[:, 3] = x0[rows, 2]  # the altitude setpoint: each flight's initial altitude, as in the study
-        keep = [(ptr(x0[i]), ptr(r[j]), ptr(p[i]), ptr(c[i])) for j, i in enumerate(rows)]
-        t0 = time.perf_counter()
-        for j, args in enumerate(keep):
-            dll.hand_closed_loop(*args, n, ptr(out), ptr(wout))
-            hand_final[rows[j]] = out[-1, :12]
-        hand_s += time.perf_counter() - t0
+        part = np.empty((len(rows), 12))
+        hand_s += _hand_all(dll, x0[rows], p[rows], c[rows], n, part)
+        hand_final[rows] = part
+        r = _setpoints(x0[rows])
         xa0 = np.hstack([x0[rows], np.zeros((len(rows), kernel.nx - x0.shape[1]))])
         job = kernel.job(xa0, [r, np.zeros(6), p[rows], c[rows]], np.zeros(kernel.nm), [DEFAULT_SETTLE_TOL, n], n,
-                         guard_index=7, guard_limit=DEFAULT_THETA_LIMIT)
+                         guard_index=_THETA, guard_limit=DEFAULT_THETA_LIMIT)
         t0 = time.perf_counter()
         kernel.run(job, threads=1)
         kernel_s += time.perf_counter() - t0
     return hand_s, kernel_s, hand_final
 
 
-def _instruction_counts(folder: Path, cache: Path, x0: np.ndarray, p: np.ndarray, c: np.ndarray, n: int) -> dict:
-    """Instructions per step (callgrind) of one flight: symquad's batch kernel and the hand-written C.
+def counter_cases(folder: Path, cache: Path, x0: np.ndarray, p: np.ndarray, c: np.ndarray,
+                  n: int) -> dict[str, tuple]:
+    """The flights the instruction counter flies: ``{name: (mode, library, arrays, extra)}``.
 
-    ``build_hand_c`` must have built ``folder / "hand.so"``. The flight: ``x0``, plant ``p`` and
-    controller vector ``c``, altitude setpoint its initial altitude, no disturbance.
+    ``kernel``: symquad's batch kernel; ``no_metrics``: the same driver and step with a monitor
+    that keeps its state (what the metrics cost); ``hand``: the hand-written C, which
+    ``build_hand_c`` must have built as ``folder / "hand.so"``. The flight: ``x0``, plant ``p``,
+    controller vector ``c``, level at its initial altitude, no disturbance, ``n`` steps counted
+    for the saturation metric.
     """
     kernel, _ = batch_kernel("reset", 1, cache_dir=cache)
-    counter = _instructions.build_counter(folder)
-    r = np.array([0.0, 0.0, 0.0, x0[2]])
+    r = _setpoints(x0[None])[0]
     xa0 = np.concatenate([x0, np.zeros(kernel.nx - len(x0))])
     inputs = [r, np.zeros(6), p, c]
-    extra = [kernel.name + "_batch", str(kernel.nx), str(kernel.nm), str(7), repr(DEFAULT_THETA_LIMIT),
-             *[str(len(a)) for a in inputs]]
-    mon = [np.zeros(kernel.nm), np.array([DEFAULT_SETTLE_TOL, n])]
-    # the same driver and step with a monitor that keeps its state: what the metrics cost
+    sizes = [str(kernel.nx), str(kernel.nm), str(_THETA), repr(DEFAULT_THETA_LIMIT), *[str(len(a)) for a in inputs]]
+    data = [xa0, *inputs, np.zeros(kernel.nm), np.array([DEFAULT_SETTLE_TOL, n])]
     step = closed_loop_functions("reset", 1, 1, in_process=False)["cl_step"]
     full = metrics_monitor(step)
     sym = [ca.SX.sym(full.name_in(i), full.sparsity_in(i)) for i in range(full.n_in())]
     keep = compile_batch(step, ca.Function("no_metrics", sym, [sym[0]], full.name_in(), ["m_next"]),
                          name="bench_no_metrics", cache_dir=cache)
-    data = [xa0, *inputs, *mon]
-    return {"n": n,
-            "kernel": _instructions.per_step(counter, "batch", kernel.library, data, n, extra),
-            "no_metrics": _instructions.per_step(counter, "batch", keep.library, data, n,
-                                                 [keep.name + "_batch", *extra[1:]]),
-            "hand": _instructions.per_step(counter, "hand", folder / "hand.so", [x0, r, p, c], n, [str(len(p))])}
+    return {"kernel": ("batch", kernel.library, data, [kernel.name + "_batch", *sizes]),
+            "no_metrics": ("batch", keep.library, data, [keep.name + "_batch", *sizes]),
+            "hand": ("hand", folder / "hand.so", [x0, r, p, c], [str(len(p))])}
+
+
+def _instruction_counts(folder: Path, cache: Path, x0: np.ndarray, p: np.ndarray, c: np.ndarray, n: int) -> dict:
+    """Instructions per step (callgrind) of one flight of each of :func:`counter_cases`."""
+    counter = _instructions.build_counter(folder)
+    out: dict = {"n": n}
+    for name, (mode, library, arrays, extra) in counter_cases(folder, cache, x0, p, c, n).items():
+        out[name] = _instructions.per_step(counter, mode, library, arrays, n, extra)
+    return out
 
 
 def presets_model(params):
