@@ -10,7 +10,12 @@ machine) as ``(count(2 n) - count(n)) / n`` of one flight through the generated 
 * ``plain``: today's loop (no chain), the Monte Carlo kernel;
 * ``chain, no noise``: notch + low-pass + complementary filter, the errors a held input;
 * ``full chain``: the same with gyro, accelerometer and heading noise and a gyro bias random
-  walk drawn per period by the counter-based stream (:mod:`symquad.control.noise_stream`).
+  walk drawn per period by the counter-based stream (:mod:`symquad.control.noise_stream`: one
+  SplitMix64 hash and a 256-layer ziggurat per draw).
+
+The generator is also counted alone: a C loop drawing the full chain's normals per period with the
+stream's own static functions (:data:`symquad.control.noise_stream.C_SOURCE`), compiled with
+symquad's flags.
 
 Run ``python analyses/bench_sensor_batch.py`` (``--quick`` for the test suite); writes
 ``reports/bench_sensor_batch.md``.
@@ -30,8 +35,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _instructions
 
 from symquad import build_model
-from symquad.codegen.generate import resolve_compiler
-from symquad.control.noise_stream import chain_noise_parameters
+from symquad.codegen.generate import DEFAULT_FLAGS, resolve_compiler
+from symquad.control.noise_stream import C_SOURCE, chain_noise_parameters
 from symquad.control.pid import pid_controller
 from symquad.control.sensors import N_NOISE, SensorChain
 from symquad.model import presets
@@ -72,6 +77,45 @@ def build_noise_counter(folder: Path) -> Path:
     return exe
 
 
+#: Draws ``nc`` standard normals per period for ``n`` periods (``draws N NC``), the stream's C functions.
+_DRAWS_C = r"""
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+@SOURCE@
+int main(int argc, char** argv) {
+  long long n, k;
+  int c, nc;
+  double s = 0.0;
+  unsigned long long key = symquad_mix64(1ULL), hk;
+  if (argc < 3) return 64;
+  n = atoll(argv[1]);
+  nc = atoi(argv[2]);
+  for (k = 0; k < n; ++k) {
+    hk = symquad_period_key(key, k);
+    for (c = 0; c < nc; ++c) s += symquad_normal_at(hk, c);
+  }
+  printf("%.17g\n", s);
+  return 0;
+}
+"""
+
+
+def build_draw_counter(folder: Path) -> Path:
+    """The generator alone (:data:`_DRAWS_C`), compiled with symquad's flags as an executable."""
+    src, exe = Path(folder) / "draws.c", Path(folder) / "draws"
+    src.write_text(_DRAWS_C.replace("@SOURCE@", C_SOURCE))
+    flags = [f for f in DEFAULT_FLAGS if f not in ("-shared", "-fPIC")]
+    subprocess.run([*resolve_compiler(), *flags, "-o", str(exe), str(src), "-lm"], check=True, capture_output=True)
+    return exe
+
+
+def generator_per_period(exe: Path, n: int, draws: int) -> float:
+    """Instructions of one period's ``draws`` normals: ``(count(2 n) - count(n)) / n``."""
+    one, two = (_instructions._collected([str(exe), str(m), str(draws)]) for m in (n, 2 * n))
+    return (two - one) / n
+
+
 def _case(chain: SensorChain | None, cache: Path, n: int):
     """(library, arrays, extra, noisy) of one flight: a kick from hover at 10 m."""
     params = presets.gibiansky()
@@ -86,7 +130,7 @@ def _case(chain: SensorChain | None, cache: Path, n: int):
     c = ctl.vector()
     xs = np.zeros(0)
     if chain is not None:
-        c = np.concatenate([c, chain.vector()])
+        c = np.concatenate([c, chain.vector(PERIOD)])
         xs = chain.initial_state(lay, x0, [0.0, 0.0, params.gravity], PERIOD)
     xa0 = np.concatenate([x0, np.zeros(4), xs])
     inputs = [r, np.zeros(6), model.p0, c] + ([] if chain is None else [np.zeros(N_NOISE)])
@@ -112,8 +156,16 @@ def run(n: int = 2000, cache: Path | None = None) -> dict:
             raise RuntimeError(f"{name}: the flight did not complete: {flown}")
         ins = _instructions.per_step(counter, "batch", library, arrays, n, extra) if out["valgrind"] else None
         out["cases"][name] = ins
+    draws = noise_draws(FULL)
+    out["draws"] = draws
+    out["generator"] = generator_per_period(build_draw_counter(folder), n, draws) if out["valgrind"] else None
     tmp.cleanup()
     return out
+
+
+def noise_draws(chain: SensorChain) -> int:
+    """The standard normal draws per period of ``chain``'s noise (its nonzero white and walk coefficients)."""
+    return int(np.count_nonzero(chain_noise_parameters(chain, PERIOD)[N_NOISE:]))
 
 
 def report(res: dict) -> str:
@@ -133,10 +185,29 @@ def report(res: dict) -> str:
             lines.append(f"| {name} | not counted (valgrind not found) | |")
         else:
             lines.append(f"| {name} | {ins:,.0f} | {ins / base:.3f}x |")
-    full = res["cases"]["full chain"]
-    if full is not None and base is not None:
+    full, quiet = res["cases"]["full chain"], res["cases"]["chain, no noise"]
+    if full is not None and base is not None and quiet is not None:
         verdict = "meets" if full / base <= TARGET else "misses"
-        lines += ["", f"The full chain {verdict} the {TARGET}x target ({full / base:.3f}x)."]
+        draws, gen = res["draws"], res["generator"]
+        lines += [
+            "",
+            f"The full chain {verdict} the {TARGET}x target ({full / base:.3f}x).",
+            "",
+            f"The chain without noise costs {quiet / base:.3f}x here; drawing the noise adds {full - quiet:,.0f} "
+            f"instructions per step ({(full - quiet) / base:.1%} of today's loop): {draws} standard normal draws "
+            "(the white noise of 7 channels and the gyro bias walk of 3), each one SplitMix64 hash of "
+            "(seed, period, draw) and, for about 98.5 % of them, one multiplication and one comparison of the "
+            "256-layer ziggurat (the other draws take an exact wedge or tail fallback with an `exp` or two "
+            "`log1p`), and the bias, white and walk sums of the 7 channels. The generator alone, "
+            f"{draws} draws in a C loop: {gen:,.0f} instructions per period ({gen / draws:.1f} per draw).",
+        ]
+        if full / base > TARGET and quiet / base > TARGET:
+            lines += [
+                "",
+                f"The noise is not what misses the target: the chain without noise is already above {TARGET}x "
+                "in this count, so no generator could bring the batch under it (the compiled rollout with the "
+                "noise as an input, `reports/bench_sensors.md`, is counted there on its own flight and chain).",
+            ]
     lines += [
         "",
         f"Full chain: `{FULL!r}`.",

@@ -45,6 +45,8 @@ TARGET_S = 30.0
 FULL_CHAIN = dict(
     gyro_noise=0.0035, gyro_cutoff=30.0, gyro_notch=(120.0, 3.0), estimator="complementary", accel_noise=0.004
 )
+#: The body-rate kick of the counted flights [rad/s].
+KICK = (0.3, -0.2, 0.1)
 #: The chains counted, by label (None: today's loop); the last is the issue's full chain.
 CHAINS: dict[str, dict | None] = {
     "today's loop (true state)": None,
@@ -126,7 +128,10 @@ def _rollout_library(folder: Path, name: str, chunk: int, sensors) -> tuple[Path
     (lib,) = sorted(cache.glob(f"{name}_*.so"))
     op = reference_hover(model)
     x0 = op.x.copy()
-    x0[9] = 0.3  # a kick: the flight is not a fixed point
+    # a kick about every axis: the flight is not a fixed point, and no angle stays exactly zero (the C
+    # library's sin and cos of 0 take a shortcut of a few instructions: a roll-only kick left pitch and
+    # yaw at 0 in today's loop, but not in a loop with noise, and flattered today's count by ~20 %)
+    x0[9:12] = KICK
     xa = np.concatenate([x0, np.zeros(4)])
     c = ctl.vector()
     r = np.tile(ctl.setpoints([0.0], z0=10.0)[0], chunk)
@@ -135,7 +140,7 @@ def _rollout_library(folder: Path, name: str, chunk: int, sensors) -> tuple[Path
     if sensors is not None:
         xa = np.concatenate([xa, sensor_rest_state(model, op, sensors, ctl.period)])
         arrays[0] = xa
-        arrays[4] = np.concatenate([c, sensors.vector()])
+        arrays[4] = np.concatenate([c, sensors.vector(ctl.period)])
         arrays.append(np.ravel(sensors.noise_sequence(chunk, ctl.period, seed=1), order="F"))
     return lib, arrays
 
@@ -182,11 +187,13 @@ def _margins(cache: Path, args: list[str]) -> tuple[float, dict]:
 def wall_times(args: list[str] = MARGINS_ARGS) -> dict:
     """Wall time of ``symquad margins ARGS`` cold (empty cache) and warm, and the validation it found."""
     with tempfile.TemporaryDirectory() as tmp:
+        load = os.getloadavg()[0]
         cold, data = _margins(Path(tmp), args)
         warm, again = _margins(Path(tmp), args)
+        load = max(load, os.getloadavg()[0])
     if again != data:
         raise RuntimeError("the cold and warm runs disagree")
-    return {"args": args, "cold": cold, "warm": warm, "validation": data.get("validation") or []}
+    return {"args": args, "cold": cold, "warm": warm, "validation": data.get("validation") or [], "load": load}
 
 
 def format_report(ins: dict, wall: dict) -> str:
@@ -200,7 +207,9 @@ def format_report(ins: dict, wall: dict) -> str:
         "## Instructions per controller period (callgrind)",
         "",
         f"One compiled `cl_rollout` of {ins['chunk']} periods at 1 ms, called once and twice by a C program; "
-        "the difference over the periods is one period's cost (start-up and loading cancel).",
+        "the difference over the periods is one period's cost (start-up and loading cancel). The flight: "
+        f"hover at 10 m with a body-rate kick {KICK} rad/s, so that no angle stays exactly zero (the C "
+        "library's sine and cosine of zero take a shortcut that would flatter a loop without noise).",
         "",
         "| loop | instructions per period | ratio to today's |",
         "| --- | ---: | ---: |",
@@ -213,6 +222,9 @@ def format_report(ins: dict, wall: dict) -> str:
         "## `symquad margins` with the chain and `--validate` at 1 ms",
         "",
         f"`symquad margins {' '.join(wall['args'])} --format json` in a fresh interpreter.",
+        "",
+        f"Load average while timed: {wall.get('load', float('nan')):.1f} on {os.cpu_count()} CPUs "
+        "(wall times on a shared machine scale with it; the instruction counts do not).",
         "",
         "| cache | wall time [s] |",
         "| --- | ---: |",
@@ -237,6 +249,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True, help="folder for bench_sensors.md")
     ap.add_argument("--chunk", type=int, default=2000, help="periods per rollout call of the count (default 2000)")
     ap.add_argument(
+        "--counts-only",
+        action="store_true",
+        help="count the instructions only, print them and write nothing (no wall times)",
+    )
+    ap.add_argument(
         "--margins-args",
         default=None,
         help="the margins command's arguments, one string (default: the issue's, at 1 ms with --validate)",
@@ -245,6 +262,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.chunk < 1:
         ap.error(f"--chunk must be >= 1, got {args.chunk}")
     ins = instructions(args.chunk)
+    if args.counts_only:
+        for label, count in ins["counts"].items():
+            print(f"{label}: {count:.0f} ({count / ins['today']:.3f}x)")
+        return 0
     wall = wall_times(args.margins_args.split() if args.margins_args else MARGINS_ARGS)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -6,19 +6,22 @@ a half-written file; on any failure the temporary file is removed. :func:`atomic
 writes bytes or text; :func:`atomic_path` gives a temporary path to writers that want a file
 name (matplotlib's ``savefig``, animation writers) and installs it when they are done.
 Failures raise :class:`~symquad.errors.OutputError` (an ``OSError``) naming the path.
+:func:`jsonable` turns results into what :func:`json.dumps` writes as strict JSON.
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import secrets
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 from .errors import OutputError
 
-__all__ = ["atomic_write", "atomic_path", "make_dir"]
+__all__ = ["atomic_write", "atomic_path", "make_dir", "jsonable"]
 
 
 def _fail(what: str, path: Path, exc: OSError) -> OutputError:
@@ -118,3 +121,28 @@ def make_dir(path: str | os.PathLike, name: str = "output folder") -> Path:
     if not path.is_dir():
         raise OutputError(f"cannot use {name} {str(path)!r}: it exists and is not a folder")
     return path
+
+
+def jsonable(v: Any) -> Any:
+    """``v`` with numpy scalars as Python numbers, tuples as lists and non-finite floats as None
+    (strict JSON, which ``json.load`` and every other reader take), nested dicts and lists too.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> jsonable({"a": (np.float64(1.5), float("inf")), "b": np.int64(2), "c": np.bool_(True)})
+    {'a': [1.5, None], 'b': 2, 'c': True}
+    """
+    if isinstance(v, dict):
+        return {k: jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [jsonable(x) for x in v]
+    import numpy as np  # here: writing a file needs no numpy
+
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(v) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    return v

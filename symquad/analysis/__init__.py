@@ -11,6 +11,9 @@ loop_breaking
     The loop as it flies, broken at a named signal: exact loop transfer functions.
 flown
     Every break point, multiloop margins, erosion: ``flight_margins``.
+cascade_margins
+    The cascade's loops at every level: exact linearisation, margins, bandwidths, separations,
+    validation on the nonlinear flight: ``analyze_cascade``.
 validation
     Where the nonlinear flight stops decaying (bisection).
 hover
@@ -39,6 +42,7 @@ __getattr__, __dir__, __all__ = attach(
         **dict.fromkeys(("LoopAnalysis", "analyze_loop", "root_locus"), "pid_loops"),
         **dict.fromkeys(("broken_loop",), "loop_breaking"),
         **dict.fromkeys(("FlightMargins", "flight_margins"), "flown"),
+        **dict.fromkeys(("CascadeMargins", "analyze_cascade", "cascade_loop", "linearize_cascade"), "cascade_margins"),
         **dict.fromkeys(("ValidationResult", "validate_margins"), "validation"),
         **dict.fromkeys(("HoverAnalysis", "analyze_hover", "LinearityCheck", "check_linearity"), "hover"),
         **dict.fromkeys(("NoiseAnalysis", "noise_analysis"), "noise"),

@@ -32,6 +32,7 @@ import control
 import numpy as np
 
 from .._checks import as_choice, as_int, as_nonnegative
+from ..control.cascade import CascadeController
 from ..control.pid import N_C, N_XI, SETPOINT_LABELS, PIDController
 from ..control.sensors import N_NOISE, N_S, SensorChain, SensorLayout
 from ..errors import ParameterError
@@ -140,7 +141,7 @@ def _jacobians(
 
 def broken_loop(
     model: QuadModel,
-    controller: PIDController,
+    controller: PIDController | CascadeController,
     at: str | Sequence[str],
     *,
     sampled: bool = True,
@@ -157,8 +158,11 @@ def broken_loop(
     ----------
     model : QuadModel
         The plant.
-    controller : PIDController
-        The controller (its period, gains, anti-windup as flown; its setpoint at ``t = 0``).
+    controller : PIDController or CascadeController
+        The controller (its period, gains, anti-windup as flown; its setpoint at ``t = 0``). A
+        :class:`~symquad.control.cascade.CascadeController` is broken at any signal of
+        :data:`symquad.analysis.cascade_margins.CASCADE_POINTS` by
+        :func:`symquad.analysis.cascade_margins.cascade_loop` (no delay or motor lag).
     at : str or sequence of str
         One signal of :data:`BREAK_POINTS` (loop at a time, SISO) or several torques or rotors
         (multiloop, MIMO, in the given order).
@@ -209,8 +213,18 @@ def broken_loop(
     """
     if not isinstance(model, QuadModel):
         raise ParameterError(f"model must be a QuadModel, got {type(model).__name__}")
+    if isinstance(controller, CascadeController):  # its loop and break points: symquad.analysis.cascade_margins
+        from .cascade_margins import cascade_loop
+
+        if delay_steps or motor_tau:
+            raise ParameterError("delay_steps and motor_tau need the actuator path, which the cascade's loop has not")
+        return cascade_loop(
+            model, controller, at, sampled=sampled, op=op, n_substeps=n_substeps or 1, minimal=minimal, sensors=sensors
+        )
     if not isinstance(controller, PIDController):
-        raise ParameterError(f"controller must be a PIDController, got {type(controller).__name__}")
+        raise ParameterError(
+            f"controller must be a PIDController or a CascadeController, got {type(controller).__name__}"
+        )
     points = _points(at)
     op = reference_hover(model) if op is None else op
     if not isinstance(op, OperatingPoint):
@@ -238,7 +252,7 @@ def broken_loop(
     if slay is not None and sensors is not None:
         sensors.check_rate(controller.period)
         args[0] = np.concatenate([xa0, sensor_rest_state(model, op, sensors, controller.period)])
-        args.append(sensors.vector())
+        args.append(sensors.vector(controller.period))
     _, A_cl, B_all, C_all, y = (np.array(v) for v in fn(*args))
     idx = [BREAK_POINTS.index(pt) for pt in points]
     B, C, u0 = B_all[:, idx], C_all[idx], y.ravel()[idx]

@@ -2,6 +2,8 @@
 
 Modules
 -------
+cascade_options
+    The options of the cascaded flight controller: ``--controller``, its gains, the reference, disturbances.
 commands
     The subcommands and ``main``.
 entry

@@ -56,13 +56,19 @@ def params_from_args(args: argparse.Namespace) -> QuadParams:
     """The parameter set chosen by ``--preset`` / ``--params`` (the default preset if neither).
 
     A ``[sensors]`` table in the file is read by the commands with the sensor options
-    (:func:`sensors_from_args`) and refused by the others."""
+    (:func:`sensors_from_args`) and refused by the others; so is a ``[cascade]`` table, read by the
+    commands with ``--controller`` (:func:`symquad.cli.cascade_options.cascade_from_args`)."""
     if getattr(args, "params", None):
         params, extra = load_params_and_tables(args.params)
         if "sensors" in extra and not hasattr(args, "gyro_cutoff"):
             raise ParameterError(
                 f"--params {args.params}: this command has no sensor chain; [sensors] is read by "
                 "symquad simulate and symquad margins"
+            )
+        if "cascade" in extra and not hasattr(args, "controller"):
+            raise ParameterError(
+                f"--params {args.params}: this command has no cascade; [cascade] is read by "
+                "the commands with --controller cascade"
             )
         return params
     preset = getattr(args, "preset", None)
@@ -169,7 +175,13 @@ def _run_codegen(args: argparse.Namespace) -> int:
     from ..codegen import generate as codegen
     from ..codegen import standalone
     from ..model.equations import build_model
+    from .cascade_options import check_controller_options
 
+    if check_controller_options(args) == "cascade":
+        return _run_codegen_cascade(args)
+    for option, given in (("--name", args.name), ("--period", args.period)):
+        if given is not None:
+            raise ParameterError(f"{option} is an option of the controller export: give --controller cascade with it")
     params = params_from_args(args)
     steps = args.rollout_steps or None
     if args.out:
@@ -187,6 +199,33 @@ def _run_codegen(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_codegen_cascade(args: argparse.Namespace) -> int:
+    """``codegen --controller cascade --out DIR``: the cascade as standalone C
+    (:mod:`symquad.codegen.controller_export`)."""
+    from ..codegen.controller_export import controller_name, export_controller
+    from ..control.pid import DEFAULT_PERIOD
+    from .cascade_options import cascade_from_args
+
+    name = controller_name("symquad_controller" if args.name is None else args.name, "--name")
+    if not args.out:
+        raise ParameterError("--controller cascade writes a folder of C: give --out DIR")
+    if args.bake_params:
+        raise ParameterError("--bake-params is for the model; the controller export always bakes in its gains (k)")
+    if args.rollout_steps != 1000 or args.cache_dir is not None:
+        option = "--cache-dir" if args.cache_dir is not None else "--rollout-steps"
+        raise ParameterError(f"{option} is for the model; not used with --controller cascade")
+    params = params_from_args(args)
+    ctl = cascade_from_args(args, params, DEFAULT_PERIOD if args.period is None else args.period)
+    files = export_controller(ctl, args.out, name=name)
+    print(
+        f"wrote {len(files)} files to {args.out}: the cascade of {params.name!r} as C, {name}_step "
+        f"(build and run: make -C {args.out} run)"
+    )
+    for path in files:
+        print(f"  {path.name}")
+    return 0
+
+
 def _add_codegen(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "codegen",
@@ -194,12 +233,32 @@ def _add_codegen(sub: argparse._SubParsersAction) -> None:
         description="With --out DIR: write the generated C model (.c/.h), a Makefile, "
         "README.md and an example main.c into DIR (make -C DIR run). "
         "Without --out: compile the model's Functions into the cache "
-        "($CC, else cc/gcc) and print the library path.",
+        "($CC, else cc/gcc) and print the library path. With --controller cascade --out DIR: "
+        "write the cascaded flight controller instead (NAME_step: estimate and setpoint in, rotor "
+        "commands out, its memory explicit; header, Makefile, example, README).",
     )
     add_params_arguments(p)
     p.add_argument("--out", metavar="DIR", default=None, help="folder for the standalone C export")
     p.add_argument(
         "--bake-params", action="store_true", help="bake the parameters in as constants instead of a runtime input p"
+    )
+    from ..control.pid import DEFAULT_PERIOD
+    from .cascade_options import add_cascade_arguments
+
+    add_cascade_arguments(p)  # --controller cascade: export the cascaded flight controller instead of the model
+    p.add_argument(
+        "--name",
+        default=None,
+        metavar="NAME",
+        help="with --controller cascade: C name of the controller (files NAME.c/.h, NAME_step; "
+        "default symquad_controller)",
+    )
+    p.add_argument(
+        "--period",
+        type=positive_float,
+        default=None,
+        metavar="S",
+        help=f"with --controller cascade: controller period [s] (default {DEFAULT_PERIOD:g}, the paper's)",
     )
     p.add_argument(
         "--rollout-steps",
@@ -377,10 +436,15 @@ def check_run(t_final: float, period: float, dt: float | None) -> None:
 
 # ----- simulate ------------------------------------------------------------------------
 def _run_simulate(args: argparse.Namespace) -> int:
-
+    from ..control.pid import DEFAULT_ANTIWINDUP
     from ..report.sim_figures import plot_comparison, save_plots
     from ..sim.scenarios import compare_pd_pid, make_scenario, scenario_duration
+    from .cascade_options import check_controller_options
 
+    if check_controller_options(args) == "cascade":
+        return _run_simulate_cascade(args)
+    args.scenario = args.scenario or "kick"
+    args.antiwindup = args.antiwindup or DEFAULT_ANTIWINDUP
     kwargs = dict(
         seed=args.seed,
         gains=args.gains,
@@ -424,24 +488,123 @@ def _run_simulate(args: argparse.Namespace) -> int:
     return 0 if res.ok else 1
 
 
+def _run_simulate_cascade(args: argparse.Namespace) -> int:
+    """``symquad simulate --controller cascade``: fly the reference, write the result, plots and tracking."""
+    from ..control.gains import paper_gains
+    from ..model.equations import build_model
+    from ..report.sim_figures import save_plots
+    from ..sim.runner import simulate
+    from .cascade_options import (
+        cascade_from_args,
+        plant_from_args,
+        reference_duration,
+        reference_from_args,
+        reference_text,
+        start_from_args,
+        wind_from_args,
+    )
+
+    pid_only = (
+        ("--scenario", args.scenario is not None),
+        ("--gains/--kp/--ki/--kd", args.gains != paper_gains()),
+        ("--antiwindup", args.antiwindup is not None),
+        ("--compare", args.compare),
+    )
+    for option, given in pid_only:
+        if given:
+            raise ParameterError(
+                f"{option} is an option of --controller pid (the paper's attitude PID); the cascade flies "
+                "--mission, --trajectory or --hold, its gains from --cascade"
+            )
+    params = params_from_args(args)
+    plant = plant_from_args(args, params)
+    ctl = cascade_from_args(args, params, args.period)
+    _, mission = reference_from_args(args)
+    t_final = args.t_final or reference_duration(ctl.reference)
+    check_run(t_final, args.period, args.dt)
+    chain = sensors_from_args(args)
+    if chain is not None:
+        chain.check_rate(args.period)  # before anything is written
+    x0 = start_from_args(args, ctl.reference)
+    force = wind_from_args(args)
+    what = reference_text(ctl.reference, mission)
+    meta = {
+        "scenario": "cascade",
+        "description": what,
+        "seed": args.seed,
+        "wind": None if args.wind is None else list(args.wind),
+        "gusts": [{"force": list(g.force), "start": g.start, "end": g.end} for g in args.gust or ()],
+        "payload": args.payload or 0.0,
+    }
+    out = make_dir(args.out)
+    res = simulate(
+        build_model(plant),
+        ctl,
+        x0,
+        t_final,
+        dt=args.dt,
+        backend=args.backend,
+        force=force,
+        cache_dir=args.cache_dir,
+        sensors=chain,
+        seed=args.seed,
+        mission=mission,
+        meta=meta,
+    )
+    files = [res.save_csv(out / "trajectory.csv"), res.save_npz(out / "trajectory.npz")]
+    files += save_plots(res, out)
+    if args.animate:
+        from ..report.animation import animate
+
+        files.append(animate(res, out / "animation.gif", fps=args.fps))
+    print(f"cascade ({what}, {t_final:g} s): {len(res)} samples, {res.describe_status()}")
+    tr = res.meta.get("tracking") or {}
+    if "rms_position_error" in tr:
+        line = f"tracking: rms position error {tr['rms_position_error']:.3g} m, max {tr['max_position_error']:.3g} m"
+        wps = tr.get("waypoints") or []
+        if wps:
+            reached = sum(w.get("reached_at") is not None for w in wps)
+            line += f"; waypoints reached {reached} of {len(wps)}"
+        print(line)
+    for f in files:
+        print(f"wrote {f}")
+    return 0 if res.ok else 1
+
+
 def _add_simulate(sub: argparse._SubParsersAction) -> None:
     from ..control.pid import ANTIWINDUP, DEFAULT_ANTIWINDUP
     from ..sim.runner import BACKENDS
     from ..sim.scenarios import SCENARIOS
+    from .cascade_options import add_cascade_arguments
 
     p = sub.add_parser(
         "simulate",
-        help="nonlinear closed-loop simulation of a scenario with the paper's PID",
-        description="Simulate a named scenario with the paper's PID and write trajectory.csv "
-        "and trajectory.npz (units and status in trajectory.json), PNG plots and (with "
+        help="nonlinear closed-loop simulation of a scenario with the paper's PID, or a flight of the cascade",
+        description="Simulate a named scenario with the paper's PID, or (--controller cascade) fly the "
+        "whole flight controller along a mission, a trajectory or to a point, under wind, gusts or a "
+        "payload, and write trajectory.csv "
+        "and trajectory.npz (units and status in trajectory.json; a cascade flight's tracking errors "
+        "there too), PNG plots and (with "
         "--animate) animation.gif into --out, and print the outcome (ok, not_settled, saturated, "
         "left_envelope, diverged, numerical_failure) with the criterion that decided it. Exit status 1 "
         "if the run was stopped (diverged or numerical_failure).",
     )
     add_params_arguments(p)
-    p.add_argument("--scenario", choices=SCENARIOS, default="kick", help="scenario (default kick)")
-    p.add_argument("--seed", type=nonnegative_int, default=1, help="seed of the scenario's random draws (default 1)")
-    p.add_argument("--t-final", type=positive_float, default=None, metavar="S", help="duration [s] (scenario default)")
+    p.add_argument("--scenario", choices=SCENARIOS, default=None, help="scenario of the paper's PID (default kick)")
+    p.add_argument(
+        "--seed",
+        type=nonnegative_int,
+        default=1,
+        help="seed of the scenario's random draws and of the sensor noise (default 1)",
+    )
+    p.add_argument(
+        "--t-final",
+        type=positive_float,
+        default=None,
+        metavar="S",
+        help="duration [s] (default: the scenario's; with --controller cascade a mission's duration + 5 s, "
+        "one lap of a circle or figure-eight, else 10 s)",
+    )
     p.add_argument(
         "--dt",
         type=positive_float,
@@ -454,9 +617,10 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--antiwindup",
         choices=ANTIWINDUP,
-        default=DEFAULT_ANTIWINDUP,
-        help=f"anti-windup (default {DEFAULT_ANTIWINDUP}, the paper's)",
+        default=None,
+        help=f"anti-windup of the PID (default {DEFAULT_ANTIWINDUP}, the paper's)",
     )
+    add_cascade_arguments(p, reference=True)
     p.add_argument(
         "--backend",
         choices=BACKENDS,
@@ -555,6 +719,7 @@ def _run_montecarlo(args: argparse.Namespace) -> int:
 
     params = params_from_args(args)
     study = load_study(args.study) if args.study else default_study()
+    study = _montecarlo_controller(args, params, study)
     study = study.with_spreads([parse_spread(v) for v in args.vary])
     changes = {"samples": args.samples, "seed": args.seed, "t_final": args.t_final}
     if args.samples is not None and args.samples < 1:
@@ -563,7 +728,10 @@ def _run_montecarlo(args: argparse.Namespace) -> int:
     check_run(study.t_final, study.period, study.dt)
     check_study_size(study)
     check_spreads(study, params)
-    check_design(params, study.gains, study.period, study.antiwindup, names=("the study's gains", "the study's period"))
+    if study.controller == "pid":
+        check_design(
+            params, study.gains, study.period, study.antiwindup, names=("the study's gains", "the study's period")
+        )
     if args.workers is not None and args.workers < 1:
         raise ParameterError(f"--workers must be >= 1, got {args.workers}")
     if args.scheduler is not None:
@@ -601,17 +769,68 @@ def _run_montecarlo(args: argparse.Namespace) -> int:
         )
         return 128 + signal.SIGTERM if term else EXIT_INTERRUPTED
     ok = summary["success"]
+    tracking = summary.get("tracking")
     print(
         f"{len(res)} flights of {params.name!r} ({res.meta['executor']}, {res.meta['workers']} workers, "
         f"{res.meta['wall_s']:.1f} s): success {ok['count']}/{len(res)} = {100 * ok['rate']:.1f} % "
         f"(95 % CI {100 * ok['ci'][0]:.1f} to {100 * ok['ci'][1]:.1f} %); "
         + ", ".join(f"{c} {o}" for o, c in summary["outcomes"].items() if c and o != "ok")
         + ("; " if any(c for o, c in summary["outcomes"].items() if o != "ok") else "")
+        + (
+            f"tracked {tracking['tracked']}/{len(res)} within {tracking['max_tracking_error']:g} m; "
+            if tracking
+            else ""
+        )
         + f"worst: sample {summary['worst'][0]['index']} ({summary['worst'][0]['status']})"
     )
     for f in files:
         print(f"wrote {f}")
     return 0
+
+
+def _montecarlo_controller(args: argparse.Namespace, params: QuadParams, study):
+    """The study with the controller of ``--controller`` (None: the study's) and the cascade's options.
+
+    A cascade study's ``[cascade]`` table is the ``[cascade]`` table of ``--params``, then the study
+    file's, then the one of ``--cascade FILE`` (each over the one before, a pair by its keys);
+    ``--outer-ratio`` replaces the study's ``outer_ratio``.
+    """
+    from dataclasses import replace
+
+    from .._userfile import read_toml
+    from ..control.cascade import cascade_from_table, default_cascade
+    from .cascade_options import cascade_gains_from_args
+
+    given = args.controller
+    if given == "pid" and study.controller == "cascade":
+        raise ParameterError('--controller pid: the study file flies the cascade (controller = "cascade")')
+    if (given or study.controller) == "pid":
+        for option, dest in (("--cascade", "cascade"), ("--outer-ratio", "outer_ratio")):
+            if getattr(args, dest, None) is not None:
+                raise ParameterError(
+                    f'{option} is an option of the cascade: give --controller cascade (or controller = "cascade" '
+                    "in the study file) with it"
+                )
+        return study
+    table: dict[str, Any] = {}
+
+    def merge(more: Any) -> None:
+        for key, value in (more or {}).items():
+            old = table.get(key)
+            table[key] = {**old, **value} if isinstance(old, dict) and isinstance(value, dict) else value
+
+    if args.params:
+        extra = load_params_and_tables(args.params)[1].get("cascade")
+        if extra is not None:
+            where = f"--params {args.params}: [cascade]"
+            cascade_from_table(extra, default_cascade(params, study.period), where=where)
+            merge(extra)
+    merge(study.cascade_table)
+    if args.cascade:
+        cascade_gains_from_args(argparse.Namespace(cascade=args.cascade), params, study.period)  # the file's checks
+        merge(read_toml(args.cascade, what="cascade file")["cascade"])
+    ratio = study.outer_ratio if args.outer_ratio is None else args.outer_ratio
+    return replace(study, controller="cascade", cascade=table or None, outer_ratio=ratio)
 
 
 def _reason(exc: BaseException) -> str:
@@ -633,10 +852,18 @@ def _add_montecarlo(sub: argparse._SubParsersAction) -> None:
         "re-flight and the figures come after them, and one that fails is skipped with a "
         "warning (the run still succeeds); an interrupt while they run keeps samples.csv "
         "and summary.json (exit 130, or 143 for SIGTERM). "
+        'With --controller cascade (or controller = "cascade" in the study file; without either, '
+        "the study file's controller, the attitude PID by default) the flights fly the whole flight "
+        "controller: its gains are spreads (--vary vel_p.xy=uniform:20%), the table adds the "
+        "tracking errors [m] and a flight succeeds within the study's max_tracking_error. "
         "Runs on every local core, on a local Dask cluster (--workers) or on a running "
         "one (--scheduler).",
     )
     add_params_arguments(p)
+    from .cascade_options import add_cascade_arguments
+
+    add_cascade_arguments(p)  # --controller cascade: a study of the whole flight controller
+    p.set_defaults(controller=None)  # without --controller: the study file's (the PID without one)
     p.add_argument("--study", metavar="FILE", type=nonempty_path, default=None, help="the study as TOML")
     p.add_argument(
         "--vary",
@@ -748,9 +975,14 @@ def _run_margins(args: argparse.Namespace) -> int:
     from ..control.pid import pid_controller
     from ..model.equations import build_model
     from ..report.margins_markdown import margins_text
+    from .cascade_options import check_controller_options
 
     # the format follows the suffix of --out (a contradicting --format is an error before anything runs)
     fmt = output_format(args.out, args.format, MARGINS_FORMATS) if args.out else (args.format or "text")
+    if check_controller_options(args) == "cascade":
+        return _run_margins_cascade(args, fmt)
+    if args.velocity is not None:
+        raise ParameterError("--velocity is an option of the cascade: give --controller cascade with it")
     params = params_from_args(args)
     check_margin_inputs(params, args.gains, args.period, args.delay, args.motor_tau, bool(args.validate))
     chain = sensors_from_args(args)
@@ -764,6 +996,40 @@ def _run_margins(args: argparse.Namespace) -> int:
         text = json.dumps(data, indent=2, allow_nan=False)
     else:
         text = margins_text(fm) + ("" if "noise" not in data else sensor_noise_text(data["noise"]))
+    if args.out:
+        print(f"wrote {atomic_write(args.out, text + chr(10))}")
+    else:
+        print(text)
+    return 0
+
+
+def _run_margins_cascade(args: argparse.Namespace, fmt: str) -> int:
+    """``margins --controller cascade``: the loops at every level of the cascade (``analyze_cascade``)."""
+    import json
+
+    from .._io import atomic_write
+    from ..analysis.cascade_margins import analyze_cascade
+    from ..control.gains import paper_gains
+    from ..model.equations import build_model
+    from ..model.operating_point import reference_hover, trim
+    from ..report.margins_markdown import cascade_margins_text
+    from .cascade_options import cascade_from_args
+
+    for option, given in (("--delay", args.delay), ("--motor-tau", args.motor_tau)):
+        if given:
+            raise ParameterError(f"{option} is not available with --controller cascade (its loop has no actuator path)")
+    if gains_from_args(args) != paper_gains():
+        raise ParameterError("--gains, --kp, --ki, --kd are the PID's: give the cascade's gains with --cascade FILE")
+    params = params_from_args(args)
+    chain = sensors_from_args(args)
+    ctl = cascade_from_args(args, params, args.period)
+    model = build_model(params)
+    op = None
+    if args.velocity is not None:
+        here = reference_hover(model).x[0:3]
+        op = trim(model, velocity=args.velocity, position=here)
+    cm = analyze_cascade(model, ctl, op=op, validate=bool(args.validate), sensors=chain)
+    text = json.dumps(cm.to_dict(), indent=2, allow_nan=False) if fmt == "json" else cascade_margins_text(cm)
     if args.out:
         print(f"wrote {atomic_write(args.out, text + chr(10))}")
     else:
@@ -898,6 +1164,8 @@ def sensor_noise_text(noise: dict | None) -> str:
 
 
 def _add_margins(sub: argparse._SubParsersAction) -> None:
+    from .cascade_options import add_cascade_arguments, parse_vector
+
     p = sub.add_parser(
         "margins",
         help="loop margins of the controller as it flies, at the torques and rotors",
@@ -906,7 +1174,10 @@ def _add_margins(sub: argparse._SubParsersAction) -> None:
         "gain margins, phase margin, crossover frequencies, delay margin, Ms, Mt, disk "
         "margin; and the multiloop disk margins at all rotors and all torques. "
         "--validate finds the gain-reduction factor and delay margin of each torque "
-        "loop again on the nonlinear flight.",
+        "loop again on the nonlinear flight. With --controller cascade: the whole flight controller "
+        "broken at every level's signal (rate, attitude, acceleration and velocity setpoints, thrust, "
+        "torques, rotors), each loop's bandwidth and the separation between levels, at hover or "
+        "(--velocity) on a constant-velocity trim; --validate flies its gain margins.",
     )
     add_params_arguments(p)
     add_gains_arguments(p)
@@ -931,6 +1202,15 @@ def _add_margins(sub: argparse._SubParsersAction) -> None:
         help="also find the margins of each torque loop on the nonlinear flight (bisection)",
     )
     add_sensor_arguments(p)
+    add_cascade_arguments(p)
+    p.add_argument(
+        "--velocity",
+        type=lambda text: parse_vector(text, ("VX", "VY", "VZ")),
+        default=None,
+        metavar="VX,VY,VZ",
+        help="with --controller cascade: analyse on the constant-velocity trim at this inertial velocity "
+        "in m/s, the reference moving with it (default: hover)",
+    )
     p.add_argument(
         "--format",
         choices=("json", "text"),
@@ -943,6 +1223,42 @@ def _add_margins(sub: argparse._SubParsersAction) -> None:
 
 # ----- tune ----------------------------------------------------------------------------
 def _run_tune(args: argparse.Namespace) -> int:
+    from .cascade_options import check_controller_options
+    from .support import final_paths, staged_outputs
+
+    cascade = check_controller_options(args) == "cascade"
+    for dest, opt in _TUNE_PID_ONLY if cascade else _TUNE_CASCADE_ONLY:
+        if getattr(args, dest, None) is not None:
+            raise ParameterError(
+                f"{opt} is an option of the PID tuner, not of --controller cascade"
+                if cascade
+                else f"{opt} is an option of the cascade tuner: give --controller cascade with it"
+            )
+    if cascade and args.out is not None:
+        output_format(args.out, None, {".toml": "toml"})
+    if not cascade and args.out is None:
+        raise ParameterError("--out DIR is required: the folder for tuned.json and its figures")
+    with staged_outputs(args, {"out": "file" if cascade else "dir"}) as stages:
+        text = (_tune_cascade if cascade else _tune_pid)(args)
+    sys.stdout.write(final_paths(text, stages))
+    return 0
+
+
+#: ``(dest, option)`` of the options of ``tune`` for the PID only, and for the cascade only.
+_TUNE_PID_ONLY: tuple[tuple[str, str], ...] = (
+    ("scenarios", "--scenarios"),
+    ("shared_gains", "--shared-gains"),
+    ("method", "--method"),
+)
+_TUNE_CASCADE_ONLY: tuple[tuple[str, str], ...] = (
+    ("min_phase_margin", "--min-phase-margin"),
+    ("min_delay_margin", "--min-delay-margin"),
+    ("loops", "--loops"),
+    ("max_iter", "--max-iter"),
+)
+
+
+def _tune_pid(args: argparse.Namespace) -> str:
     import json
 
     from .._io import atomic_path
@@ -952,16 +1268,20 @@ def _run_tune(args: argparse.Namespace) -> int:
     from ..report.tuning_figures import convergence_figure, flights_figure
 
     params = params_from_args(args)
-    if args.scenarios < 3:
-        raise ParameterError(
-            f"--scenarios must be at least 3 (kicks, the step and the torque case), got {args.scenarios}"
-        )
-    check_count("--scenarios", args.scenarios, args.scenarios, MAX_SCENARIOS, "MAX_SCENARIOS", "tune on fewer flights")
+    scenarios = 18 if args.scenarios is None else args.scenarios
+    if scenarios < 3:
+        raise ParameterError(f"--scenarios must be at least 3 (kicks, the step and the torque case), got {scenarios}")
+    check_count("--scenarios", scenarios, scenarios, MAX_SCENARIOS, "MAX_SCENARIOS", "tune on fewer flights")
     bounds = MarginBounds(
         max_ms=args.max_ms, min_disk_margin=args.min_disk_margin, min_gain_margin=args.min_gain_margin
     )
     res = tune(
-        params, n_kicks=args.scenarios - 2, seed=args.seed, bounds=bounds, shared=args.shared_gains, method=args.method
+        params,
+        n_kicks=scenarios - 2,
+        seed=args.seed,
+        bounds=bounds,
+        shared=bool(args.shared_gains),
+        method=args.method or "exact",
     )
     out = make_dir(args.out)
     files = [res.save_json(out / "tuned.json")]
@@ -974,32 +1294,83 @@ def _run_tune(args: argparse.Namespace) -> int:
             fig.savefig(tmp, dpi=100, format="png")
         files.append(out / name)
     if args.format == "json":
-        print(json.dumps(json.loads((out / "tuned.json").read_text()), indent=2))
-    else:
-        print(format_result(res))
-        for f in files:
-            print(f"wrote {f}")
-    return 0
+        return json.dumps(json.loads((out / "tuned.json").read_text()), indent=2) + "\n"
+    return format_result(res) + "\n" + "".join(f"wrote {f}\n" for f in files)
+
+
+def _tune_cascade(args: argparse.Namespace) -> str:
+    """``tune --controller cascade``: the outer loops tuned on the exact linearisation
+    (:func:`symquad.design.cascade_tuning.tune_cascade`), the [cascade] table written to ``--out``."""
+    import json
+
+    from ..control.pid import DEFAULT_PERIOD
+    from ..design.cascade_tuning import CascadeBounds, tune_cascade
+    from ..model.equations import build_model
+    from .cascade_options import cascade_from_args
+
+    params = params_from_args(args)
+    ctl = cascade_from_args(args, params, DEFAULT_PERIOD)
+    bounds = CascadeBounds(
+        min_gain_margin=args.min_gain_margin,
+        min_phase_margin=45.0 if args.min_phase_margin is None else args.min_phase_margin,
+        min_delay_margin=0.02 if args.min_delay_margin is None else args.min_delay_margin,
+        max_ms=args.max_ms,
+        min_disk_margin=args.min_disk_margin,
+    )
+    res = tune_cascade(
+        build_model(params),
+        ctl,
+        loops=args.loops or ("position", "velocity"),
+        constraints=bounds,
+        max_iter=300 if args.max_iter is None else args.max_iter,
+        seed=args.seed,
+    )
+    wrote = ""
+    if args.out is not None:
+        wrote = f"wrote {res.save_toml(args.out)}\n"
+    if args.format == "json":
+        return json.dumps(res.to_dict(), indent=2) + "\n"
+    return res.summary() + "\n" + wrote
+
+
+def _tune_loops(text: str) -> tuple[str, ...]:
+    """``--loops position,velocity``: the outer loops to tune, each once."""
+    from ..design.cascade_tuning import OUTER_LOOPS
+
+    names = tuple(t.strip() for t in text.split(","))
+    for n in names:
+        if n not in OUTER_LOOPS:
+            raise argparse.ArgumentTypeError(f"unknown loop {n!r}; allowed: {', '.join(OUTER_LOOPS)}")
+    if len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"a loop is named twice: {text!r}")
+    return names
 
 
 def _add_tune(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "tune",
-        help="tune the attitude PID on the nonlinear flight under margin constraints",
+        help="tune the attitude PID on the nonlinear flight, or the cascade's outer loops, under margin constraints",
         description="Tune the PID gains by minimising the squared attitude error plus weighted "
         "torque effort over seeded nonlinear flights (kicks up to 300 deg/s, a step, a "
         "constant torque; 10 s each, rotor clamp active), with the exact gradient through "
         "the flights and the margins as constraints (IPOPT), or by the paper's "
         "finite-difference gradient descent. Writes tuned.json, convergence.png and "
-        "flights.png (the paper's gains against the tuned) into --out.",
+        "flights.png (the paper's gains against the tuned) into --out. With --controller cascade: "
+        "tune the cascade's position and velocity gains (inner loops fixed) on its exact "
+        "linearisation at hover (squared position error of reference and wind-force steps plus "
+        "acceleration effort) under gain, phase and delay margins at the acceleration and velocity "
+        "setpoints (COBYLA); --out FILE.toml receives the tuned [cascade] table, which --cascade reads.",
     )
     add_params_arguments(p)
+    from .cascade_options import add_cascade_arguments, positive_int
+
+    add_cascade_arguments(p)
     p.add_argument(
         "--scenarios",
         type=nonnegative_int,
-        default=18,
+        default=None,
         metavar="N",
-        help="tuning flights: N - 2 kicks, the step and the torque case (default 18)",
+        help="tuning flights: N - 2 kicks, the step and the torque case (default 18; PID only)",
     )
     p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the tuning flights (default 0)")
     group = p.add_mutually_exclusive_group()
@@ -1008,14 +1379,14 @@ def _add_tune(sub: argparse._SubParsersAction) -> None:
         type=positive_float,
         default=None,
         metavar="A",
-        help="smallest balanced disk margin alpha of each sampled attitude loop, in (0, 2)",
+        help="smallest balanced disk margin alpha of each sampled attitude loop (cascade: outer loop), in (0, 2)",
     )
     group.add_argument(
         "--max-ms",
         type=positive_float,
         default=None,
         metavar="M",
-        help="largest sensitivity peak Ms of each sampled attitude loop (> 1)",
+        help="largest sensitivity peak Ms of each sampled attitude loop (cascade: outer loop) (> 1)",
     )
     p.add_argument(
         "--min-gain-margin",
@@ -1024,15 +1395,56 @@ def _add_tune(sub: argparse._SubParsersAction) -> None:
         metavar="G",
         help="each loop stays stable for loop-gain factors in [1/G, G] (default 2)",
     )
-    p.add_argument("--shared-gains", action="store_true", help="one (kd, kp, ki) for all axes (default: per axis)")
+    p.add_argument(
+        "--shared-gains",
+        action="store_true",
+        default=None,
+        help="one (kd, kp, ki) for all axes (default: per axis; PID only)",
+    )
     p.add_argument(
         "--method",
         choices=("exact", "finite-difference"),
-        default="exact",
-        help="exact gradient with IPOPT (default) or the finite-difference gradient descent baseline",
+        default=None,
+        help="exact gradient with IPOPT (default) or the finite-difference gradient descent baseline (PID only)",
+    )
+    c = p.add_argument_group("the cascade's outer loops (with --controller cascade)")
+    c.add_argument(
+        "--min-phase-margin",
+        type=positive_float,
+        default=None,
+        metavar="DEG",
+        help="smallest phase margin at each acceleration and velocity setpoint, in (0, 180) deg (default 45)",
+    )
+    c.add_argument(
+        "--min-delay-margin",
+        type=positive_float,
+        default=None,
+        metavar="S",
+        help="smallest delay margin at each acceleration and velocity setpoint [s] (default 0.02)",
+    )
+    c.add_argument(
+        "--loops",
+        type=_tune_loops,
+        default=None,
+        metavar="LOOPS",
+        help="the loops to tune, comma-separated: position (pos_p), velocity (vel_p, vel_i, vel_d) "
+        "(default position,velocity)",
+    )
+    c.add_argument(
+        "--max-iter",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="COBYLA's evaluation limit (default 300)",
     )
     p.add_argument("--format", choices=("json", "text"), default="text", help="what to print (default text)")
-    p.add_argument("--out", metavar="DIR", required=True, help="output folder")
+    p.add_argument(
+        "--out",
+        metavar="PATH",
+        default=None,
+        help="output folder (required for the PID); with --controller cascade a .toml file for the tuned "
+        "[cascade] table",
+    )
     p.set_defaults(func=_run_tune)
 
 

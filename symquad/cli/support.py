@@ -65,7 +65,9 @@ __all__ = [
     "positive_float",
     "nonnegative_int",
     "nonempty_path",
+    "argument_type",
     "check_output",
+    "final_paths",
     "staged_outputs",
     "output_format",
     "add_gains_arguments",
@@ -115,7 +117,9 @@ class Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"symquad: error: {message} (see {self.prog} --help)\n")
 
 
-def _type(name: str, convert: Callable[[str], Any]) -> Callable[[str], Any]:
+def argument_type(name: str, convert: Callable[[str], Any]) -> Callable[[str], Any]:
+    """An argparse ``type=`` from a converter: its error names the value and what is allowed (``name``)."""
+
     def parse(text: str) -> Any:
         try:
             return convert(text)
@@ -156,13 +160,13 @@ def _path(text: str) -> str:
 
 
 #: argparse ``type`` for a finite real number (refuses nan and inf).
-finite_float = _type("a finite number", _finite)
+finite_float = argument_type("a finite number", _finite)
 #: argparse ``type`` for a finite number > 0.
-positive_float = _type("a finite number > 0", _positive)
+positive_float = argument_type("a finite number > 0", _positive)
 #: argparse ``type`` for an integer >= 0.
-nonnegative_int = _type("an integer >= 0", _nonneg_int)
+nonnegative_int = argument_type("an integer >= 0", _nonneg_int)
 #: argparse ``type`` for a non-empty path.
-nonempty_path = _type("a usable path", _path)
+nonempty_path = argument_type("a usable path", _path)
 
 
 # ----- the PID gains, by name -------------------------------------------------------------
@@ -562,7 +566,7 @@ def staged_outputs(args: argparse.Namespace, outputs: dict[str, str]) -> Iterato
                 st.discard()
 
 
-def _display(text: str, stages: list[_Stage]) -> str:
+def final_paths(text: str, stages: list[_Stage]) -> str:
     """Paths under a staging folder shown as their final paths."""
     for st in stages:
         for work, final in ((st.work, st.target), (st.folder, st.target if st.kind == "dir" else st.target.parent)):
@@ -656,7 +660,7 @@ def run(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) -> i
                 stack.enter_context(contextlib.redirect_stdout(out))
             status = int(args.func(args) or 0)
         if out is not None:
-            sys.stdout.write(_display(out.getvalue(), stages))
+            sys.stdout.write(final_paths(out.getvalue(), stages))
         sys.stdout.flush()
         return status
     except BrokenPipeError:
@@ -669,9 +673,9 @@ def run(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) -> i
         print("symquad: terminated", file=sys.stderr)
         return 128 + signal.SIGTERM
     except SymquadError as exc:
-        print(f"symquad: error: {_display(_one_line(exc), stages)}", file=sys.stderr)
+        print(f"symquad: error: {final_paths(_one_line(exc), stages)}", file=sys.stderr)
         return EXIT_USAGE
     except OSError as exc:  # a file or folder the user named cannot be read or written
         where = f" {exc.filename!r}:" if getattr(exc, "filename", None) else ""
-        print(f"symquad: error:{_display(where, stages)} {exc.strerror or _one_line(exc)}", file=sys.stderr)
+        print(f"symquad: error:{final_paths(where, stages)} {exc.strerror or _one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE

@@ -10,6 +10,9 @@ driver_loop
     (templates in ``templates/``, shipped as package data).
 standalone
     ``export_standalone``: a folder of C with a Makefile and an example, needing only cc and libm.
+controller_export
+    ``export_controller``: the cascaded flight controller as such a folder, ``<name>_step`` with its
+    memory explicit (templates ``templates/controller_*``).
 fmu
     ``export_fmu``: the model as an FMI 2.0 FMU (Model Exchange and Co-Simulation), with exact
     directional derivatives; the FMI headers come from FMPy (``pip install ".[fmu]"`` in symquad's source folder).
@@ -32,6 +35,7 @@ __getattr__, __dir__, __all__ = attach(
         **dict.fromkeys(("model_functions", "generate_source", "compile_functions", "load_functions"), "generate"),
         **dict.fromkeys(("loop_function", "compile_loop", "LoopFunction", "CompiledLoop"), "driver_loop"),
         **dict.fromkeys(("export_standalone",), "standalone"),
+        **dict.fromkeys(("export_controller",), "controller_export"),
         **dict.fromkeys(("export_fmu",), "fmu"),  # the FMU writer (xml, zip) is not needed to import symquad
     },
 )

@@ -1,13 +1,14 @@
 """The C templates of the code generators, read from the package data in ``templates/``.
 
-The templates (``templates/*.c.in``, ``*.h.in``, ``*.xml.in``) are model-independent text
+The templates (``templates/*.c.in``, ``*.h.in``, ``*.xml.in``, and the Makefile ``*.mk.in`` and
+README ``*.md.in`` of the controller export) are model-independent text
 with ``string.Template`` placeholders (``$p``, ``${step}``, ...), shipped as package data
 of :mod:`symquad.codegen`. A generator reads one with :func:`read_template`, fills it in and
 appends it to CasADi's generated source, so the template text is part of the source that
 :func:`symquad.codegen._build.build_library` hashes into the cache key: editing a template
 file gives another library.
 
-Private to :mod:`symquad.codegen` (the driver loop, and the batch and FMU generators).
+Private to :mod:`symquad.codegen` (the driver loop, the batch, FMU and controller-export generators).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ __all__ = ["read_template", "template_names", "abi_tables"]
 
 _PACKAGE = "symquad.codegen"
 _FOLDER = "templates"
-_SUFFIXES = (".c.in", ".h.in", ".xml.in")
+_SUFFIXES = (".c.in", ".h.in", ".xml.in", ".mk.in", ".md.in")
 
 
 def template_names() -> tuple[str, ...]:
@@ -42,8 +43,8 @@ def read_template(name: str) -> str:
     Parameters
     ----------
     name : str
-        A file name in ``symquad/codegen/templates`` ending in ``.c.in``, ``.h.in`` or
-        ``.xml.in`` (no folder part).
+        A file name in ``symquad/codegen/templates`` ending in ``.c.in``, ``.h.in``,
+        ``.xml.in``, ``.mk.in`` or ``.md.in`` (no folder part).
 
     Returns
     -------

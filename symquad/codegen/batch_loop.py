@@ -29,6 +29,14 @@ for every sample and period from the counter-based stream of :mod:`symquad.contr
 (a sample's seed and its ``(bias, white, walk)`` per channel), in C in the compiled driver and by
 the numpy twin in process, so the noise of a sample does not depend on the threads or the blocks.
 Without it the driver has no noise code at all.
+
+With ``table_input=i`` one step input (the cascade's setpoint ``r``) may move with the period: the
+job's ``table`` (``(n + 1, numel)``, shared by every sample) is read by step index, row ``k`` at
+period ``k`` (a mission sampled at the controller instants), in place of the held value; a job
+without a table holds the input as usual. And a monitor may observe the step's next state as well
+(``mon(m, x, x_next, in_1, ..., out_1, ..., q)``, one input more): what the step stored in its
+memory at sample ``k`` (the cascade's held thrust vector) is then seen without evaluating the law
+again.
 """
 
 from __future__ import annotations
@@ -113,15 +121,17 @@ static void {name}_noise(unsigned long long key, long long k, const casadi_real*
                          casadi_real* nz) {{
   volatile casadi_real t;
   casadi_real v;
+  unsigned long long hk = symquad_period_key(key, k);
   int c;
+  /* draw j (white j < {nn}, walk {nn} + c) has coefficient par[{nn} + j]; a draw is made only if it is used */
   for (c = 0; c < {nn}; ++c) {{
     v = par[c];
     if (par[{nn} + c] != 0) {{
-      t = par[{nn} + c] * symquad_normal(key, k, c);
+      t = par[{nn} + c] * symquad_normal_at(hk, c);
       v = v + t;
     }}
     if (par[{2 * nn} + c] != 0) {{
-      t = par[{2 * nn} + c] * symquad_normal(key, k, {nn} + c);
+      t = par[{2 * nn} + c] * symquad_normal_at(hk, {nn} + c);
       walk[c] = walk[c] + t;
       v = v + walk[c];
     }}
@@ -148,16 +158,68 @@ static void {name}_noise(unsigned long long key, long long k, const casadi_real*
     )
 
 
+def _check_table_input(table_input: Any, step: ca.Function, noise_input: int | None) -> int | None:
+    """The step input that may be read per period from a shared table (None: none)."""
+    if table_input is None:
+        return None
+    i = as_int("table_input", table_input, minimum=1, maximum=step.n_in() - 1)
+    if i == noise_input:
+        raise ParameterError(f"table_input {i} ({step.name_in(i)}) is the noise input; it must be another input")
+    return i
+
+
+def _observes_next(monitor: ca.Function, step: ca.Function) -> bool:
+    """Whether ``monitor`` takes the step's next state after the state (one input more).
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> x, a, m, q, out = (ca.SX.sym(s) for s in ("x", "a", "m", "q", "out"))
+    >>> step = ca.Function("grow", [x, a], [x * a, 2 * x])
+    >>> _observes_next(ca.Function("peak", [m, x, a, out, q], [m]), step)
+    False
+    """
+    return monitor.n_in() == step.n_in() + step.n_out() + 2
+
+
+def _table_values(table_input: int | None) -> dict[str, str]:
+    """The batch template's table placeholders: empty without a table input (the driver is then unchanged)."""
+    if table_input is None:
+        return dict(table_doc="", table_step="")
+    i = table_input
+    return dict(
+        table_doc=(
+            f"\n   Table: step input {i} is read at in[{i}] + s * in_stride[{i}] + k * in_stride[0] in period k"
+            "\n   (in_stride[0], the state's slot, is the entries per period of that input's table; 0: held)."
+        ),
+        table_step=f"\n      inp[{i}] = in[{i}] + s * in_stride[{i}] + k * in_stride[0];",
+    )
+
+
+def _monitor_values(step: ca.Function, next_state: bool) -> dict[str, Any]:
+    """Where the monitor's arguments go: after ``m, x`` (and ``x_next``, if it observes it)."""
+    nin, nout = step.n_in(), step.n_out()
+    if not next_state:
+        return dict(next_doc="", mon_next="", mon_in=1, mon_out=nin, mon_q=f"{nin} + {nout}")
+    return dict(
+        next_doc="\n   The monitor observes the step's next state too: mon(m, x_k, x_(k+1), inputs, outputs, q).",
+        mon_next="\n      arg[2] = xn;",
+        mon_in=2,
+        mon_out=nin + 1,
+        mon_q=f"{nin + 1} + {nout}",
+    )
+
+
 def _check_monitor(monitor: Any, step: ca.Function) -> ca.Function:
-    """``mon(m, x, step inputs 1.., step outputs 1.., q) -> m_next``, SX, dense."""
+    """``mon(m, x, [x_next,] step inputs 1.., step outputs 1.., q) -> m_next``, SX, dense."""
     if not isinstance(monitor, ca.Function) or not monitor.is_a("SXFunction"):
         raise ParameterError(f"monitor must be an SX casadi.Function, got {type(monitor).__name__}")
     want = step.n_in() + step.n_out() + 1
-    if monitor.n_in() != want or monitor.n_out() != 1:
+    if monitor.n_in() not in (want, want + 1) or monitor.n_out() != 1:
         raise ParameterError(
             f"monitor must take (m, x, the {step.n_in() - 1} other step inputs, the "
-            f"{step.n_out() - 1} other step outputs, q) = {want} inputs and return m_next; "
-            f"got {monitor.n_in()} inputs and {monitor.n_out()} outputs"
+            f"{step.n_out() - 1} other step outputs, q) = {want} inputs (or {want + 1}, with x_next after x) "
+            f"and return m_next; got {monitor.n_in()} inputs and {monitor.n_out()} outputs"
         )
     if monitor.sparsity_in(0) != monitor.sparsity_out(0):
         raise ParameterError(
@@ -165,7 +227,7 @@ def _check_monitor(monitor: Any, step: ca.Function) -> ca.Function:
             f"{monitor.size_in(0)} and {monitor.size_out(0)}"
         )
     sizes = (
-        [step.numel_in(0)]
+        [step.numel_in(0)] * (2 if _observes_next(monitor, step) else 1)
         + [step.numel_in(i) for i in range(1, step.n_in())]
         + [step.numel_out(j) for j in range(1, step.n_out())]
     )
@@ -210,6 +272,9 @@ class BatchJob:
         The noise seed of each sample (a kernel with a noise input).
     noise : numpy.ndarray (N, 3 n_ch) or (3 n_ch,) or None
         ``(bias, white, walk)`` of each noise channel, per sample or shared.
+    table : numpy.ndarray (n + 1, numel) or None
+        The table input's value at each period, shared by the samples (a kernel with a table
+        input; None: that input is held as the others).
     """
 
     x0: np.ndarray
@@ -227,6 +292,7 @@ class BatchJob:
     trajectories: np.ndarray | None
     seeds: np.ndarray | None = None
     noise: np.ndarray | None = None
+    table: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.x0)
@@ -247,13 +313,17 @@ def _float_array(name: str, value: Any, shape_ok: Callable[[tuple], bool], what:
 class _Kernel:
     """What both kernels share: the signature and :meth:`job`, :meth:`run`."""
 
-    def __init__(self, step: ca.Function, monitor: ca.Function, noise_input: int | None = None):
+    def __init__(
+        self, step: ca.Function, monitor: ca.Function, noise_input: int | None = None, table_input: int | None = None
+    ):
         self.step, self.monitor = step, monitor
         self.nx, self.nm = step.numel_in(0), monitor.numel_in(0)
         self.numel_in = [step.numel_in(i) for i in range(step.n_in())]
         self.nq = monitor.numel_in(monitor.n_in() - 1)
         self.noise_input = _check_noise_input(noise_input, step)
         self.n_noise = 0 if self.noise_input is None else step.numel_in(self.noise_input)
+        self.table_input = _check_table_input(table_input, step, self.noise_input)
+        self.observes_next = _observes_next(monitor, step)
 
     def job(
         self,
@@ -268,6 +338,7 @@ class _Kernel:
         stride: int | None = None,
         seeds: Any = None,
         noise: Any = None,
+        table: Any = None,
     ) -> BatchJob:
         """Check the inputs of a batch and allocate its outputs.
 
@@ -295,6 +366,9 @@ class _Kernel:
         noise : array_like (N, 3 n_ch) or (3 n_ch,), optional
             With a noise input: ``(bias, white, walk)`` of each channel
             (:func:`symquad.control.noise_stream.flight_noise`).
+        table : array_like (n + 1, numel), optional
+            With a table input (and only then): its value at periods ``0 .. n``, shared by all
+            samples; its entry in ``inputs`` must then be None. Without it the input is held.
 
         Returns
         -------
@@ -314,6 +388,16 @@ class _Kernel:
                 f"inputs must hold {len(held)} arrays (the step's inputs after the state{extra}), got {len(inputs)}"
             )
         given = dict(zip(held, inputs))
+        table_ = None
+        if table is not None:
+            if self.table_input is None:
+                raise ParameterError("table is for a kernel with a table input; this one has none")
+            ti, k = self.table_input, self.numel_in[self.table_input]
+            if given[ti] is not None:
+                raise ParameterError(f"with a table, input {ti} ({self.step.name_in(ti)}) in inputs must be None")
+            n_rows = as_int("n", n, minimum=1) + 1
+            table_ = _float_array("table", table, lambda s: s == (n_rows, k), f"({n_rows}, {k}) (n + 1 periods)")
+            given[ti] = table_[0]  # a placeholder of the held input's shape: the driver reads the table
         if self.noise_input is not None:
             given[self.noise_input] = np.zeros(self.n_noise)  # a placeholder: the driver draws it
         ins = []
@@ -350,6 +434,7 @@ class _Kernel:
             traj,
             seeds_,
             noise_,
+            table_,
         )
 
     def _noise_arrays(self, N: int, seeds: Any, noise: Any) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -449,8 +534,9 @@ class CompiledBatch(_Kernel):
         library: Path,
         dll: ctypes.CDLL,
         noise_input: int | None = None,
+        table_input: int | None = None,
     ):
-        super().__init__(step, monitor, noise_input)
+        super().__init__(step, monitor, noise_input, table_input)
         self.name, self.library, self._dll = name, library, dll
         try:
             fn = getattr(dll, name + "_batch")
@@ -493,6 +579,9 @@ class CompiledBatch(_Kernel):
         k = len(job.inputs) + 1
         ptrs = (_VP * k)(None, *[a.ctypes.data for a in job.inputs])
         strides = (_LL * k)(0, *[a.shape[-1] if a.ndim == 2 else 0 for a in job.inputs])
+        if job.table is not None and self.table_input is not None:  # the table by period: in_stride[0]
+            ptrs[self.table_input], strides[self.table_input] = job.table.ctypes.data, 0
+            strides[0] = job.table.shape[1]
         traj = job.trajectories
         flag = self._fn(
             s0,
@@ -544,16 +633,20 @@ class InProcessBatch(_Kernel):
         if traj is not None:
             traj[s0:s1, 0] = x.T
         drawn, at = None, -1
+        tab = None if job.table is None or self.table_input is None else self.table_input - 1
         if self.noise_input is not None:  # (m, n + 1, n_ch): each sample's stream, as the C draws it
             drawn = np.stack([self.noise_of(job, s) for s in range(s0, s1)])
             at = self.noise_input - 1
         for k in range(job.n + 1):
             if drawn is not None:
                 ins[at] = ca.DM(drawn[:, k, :].T)
+            if tab is not None and job.table is not None:
+                ins[tab] = ca.DM(job.table[k])
             res = step.call([ca.DM(x)] + ins)
             xn = np.array(res[0])
             outs = [np.array(r) for r in res[1:]]
-            mn = np.array(mon.call([ca.DM(mstate), ca.DM(x)] + ins + list(res[1:]) + [q])[0])
+            seen = [ca.DM(x), res[0]] if self.observes_next else [ca.DM(x)]
+            mn = np.array(mon.call([ca.DM(mstate)] + seen + ins + list(res[1:]) + [q])[0])
             mstate[:, active] = mn[:, active]
             if k == job.n:
                 break
@@ -614,6 +707,7 @@ def compile_batch(
     compiler=None,
     flags=None,
     noise_input: int | None = None,
+    table_input: int | None = None,
 ) -> CompiledBatch:
     """Generate, compile (or load from the cache) and load the batch driver of ``step`` and ``monitor``.
 
@@ -631,6 +725,10 @@ def compile_batch(
     noise_input : int, optional
         The step input drawn per sample and period from the noise stream (the job then takes
         ``seeds`` and ``noise``); None: every input is held.
+    table_input : int, optional
+        The step input a job may give per period in a shared ``table`` (read by step index, row
+        ``k`` at period ``k``; without a table the job holds it); None: no such input (the
+        driver is then exactly the one without).
 
     Returns
     -------
@@ -659,6 +757,7 @@ def compile_batch(
     step = check_step(step)
     monitor = _check_monitor(monitor, step)
     noise_input = _check_noise_input(noise_input, step)
+    table_input = _check_table_input(table_input, step, noise_input)
     name = check_name(name)
     step_symbol, mon_symbol = name + "_step", name + "_mon"
     extra, c_step, h_step = _step_source(step, step_symbol)
@@ -676,20 +775,24 @@ def compile_batch(
         nm=monitor.numel_in(0),
         numel_out=", ".join(str(step.numel_out(j)) for j in range(step.n_out())),
         **_noise_values(name, noise_input, 0 if noise_input is None else step.numel_in(noise_input)),
+        **_table_values(table_input),
+        **_monitor_values(step, _observes_next(monitor, step)),
     )
     c_batch, h_batch = (Template(read_template(t)).substitute(values) for t in BATCH_TEMPLATES)
     return load_or_rebuild(
         name,
         c_text + c_step + "\n" + c_batch,
         h_text + h_step + h_batch,
-        lambda lib: CompiledBatch(step, monitor, name, lib, load_library(lib), noise_input),
+        lambda lib: CompiledBatch(step, monitor, name, lib, load_library(lib), noise_input, table_input),
         cache_dir=cache_dir,
         compiler=compiler,
         flags=flags,
     )
 
 
-def batch_in_process(step: ca.Function, monitor: ca.Function, noise_input: int | None = None) -> InProcessBatch:
+def batch_in_process(
+    step: ca.Function, monitor: ca.Function, noise_input: int | None = None, table_input: int | None = None
+) -> InProcessBatch:
     """The batch driver's semantics evaluated by CasADi's virtual machine (no compiler needed).
 
     Parameters
@@ -698,6 +801,8 @@ def batch_in_process(step: ca.Function, monitor: ca.Function, noise_input: int |
         As for :func:`compile_batch`.
     noise_input : int, optional
         As for :func:`compile_batch` (drawn by the numpy twin of the C stream).
+    table_input : int, optional
+        As for :func:`compile_batch`.
 
     Returns
     -------
@@ -713,4 +818,4 @@ def batch_in_process(step: ca.Function, monitor: ca.Function, noise_input: int |
     [[16.0]]
     """
     step = check_step(step)
-    return InProcessBatch(step, _check_monitor(monitor, step), noise_input)
+    return InProcessBatch(step, _check_monitor(monitor, step), noise_input, table_input)

@@ -16,6 +16,8 @@ noise_stream
     The counter-based standard-normal stream of the sensor noise, the same in C and numpy.
 cascade
     The cascaded flight controller (position, velocity, attitude, rate) in PX4's order; its gains.
+missions
+    The cascade's references: hold, waypoints, circle, figure-eight, minimum snap, flatness feed-forward.
 """
 
 from .._lazy import attach
@@ -51,6 +53,22 @@ __getattr__, __dir__, __all__ = attach(
                 "cascade_law",
             ),
             "cascade",
+        ),
+        **dict.fromkeys(
+            (
+                "HoldPoint",
+                "Waypoint",
+                "WaypointMission",
+                "Circle",
+                "FigureEight",
+                "MinimumSnap",
+                "Trajectory",
+                "mission_from_table",
+                "read_mission",
+                "flatness_feedforward",
+                "waypoints_reached",
+            ),
+            "missions",
         ),
     },
 )

@@ -13,7 +13,8 @@ Conventions (the model's: z up, gravity ``-g e_z``, ``R = Rz Ry Rx`` body to ine
 
 * **Position**: ``v_sp = pos_p (p_ref - p) + v_ff``, its horizontal norm limited to ``vel_max.xy``
   and its vertical component to ``+-vel_max.z`` [m/s].
-* **Velocity**: ``a_sp = vel_p e_v + I_v - vel_d dv/dt + a_ff`` with ``e_v = v_sp - v``; the
+* **Velocity**: ``a_sp = vel_p e_v + I_v - vel_d dv/dt + a_ff + (kd / m) v_ff,xy`` with ``e_v = v_sp - v``
+  (the last term feeds the model's horizontal drag along the reference velocity forward); the
   derivative is the backward difference of the measured velocity over one period (PX4 uses the
   measured acceleration, not the error's derivative, so a setpoint step does not kick); the
   integrator ``I_v`` is held in acceleration units, ``I_v <- clip(I_v + vel_i e_v period,
@@ -41,14 +42,22 @@ The controller's memory is the state vector :data:`CASCADE_STATE_LAYOUT` (integr
 previous velocity and rate samples of the D terms); its numbers are the vector
 :data:`CASCADE_VECTOR_LAYOUT`; the trajectory's setpoint is :data:`CASCADE_SETPOINT_LAYOUT`.
 The one symbolic closed loop runs it as the kind ``"cascade"`` of
-:func:`symquad.loop.step.closed_loop_functions`. Not here yet (issue 22, later sessions): the
-runner and CLI, multi-rate outer loops, yaw de-prioritisation, integrator anti-windup while the
-thrust saturates.
+:func:`symquad.loop.step.closed_loop_functions`.
+
+* **Break points** (:data:`CASCADE_BREAK_POINTS`): each signal between two levels passes a
+  loop-gain factor of ``k`` (1 as designed) and can take a perturbation, so the loop broken there
+  has its exact linearisation and its margins are checked on the nonlinear flight with the same
+  compiled code, only ``k`` changed.
+* **Multi-rate**: ``outer_ratio = N`` runs the outer loops every ``N`` samples and holds their
+  thrust vector in between (the memory's ``thrust_held`` and ``outer_phase``).
+
+Not here: PX4's yaw de-prioritisation, integrator anti-windup while the thrust saturates.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -57,13 +66,14 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .._checks import as_float, as_positive, as_vector, check_keys
+from .._checks import as_choice, as_float, as_int, as_positive, as_vector, check_keys
 from .._layout import VectorLayout
 from ..errors import ParameterError
 from ..model.allocation import allocation_matrix, mixer_matrix
 from ..model.equations import N_STATES
 from ..model.frames import rotation_matrix
 from ..model.params import QuadParams
+from .missions import Trajectory
 from .pid import DEFAULT_PERIOD, mix_and_clamp, period_argument
 
 __all__ = [
@@ -80,8 +90,14 @@ __all__ = [
     "thrust_to_attitude",
     "acceleration_to_thrust",
     "CASCADE_STATE_LAYOUT",
+    "CASCADE_STATE_UNITS",
     "CASCADE_SETPOINT_LAYOUT",
+    "CASCADE_SETPOINT_UNITS",
     "CASCADE_VECTOR_LAYOUT",
+    "CASCADE_BREAK_POINTS",
+    "CASCADE_BREAK_UNITS",
+    "OUTER_BREAK_POINTS",
+    "MAX_OUTER_RATIO",
 ]
 
 
@@ -381,26 +397,60 @@ _GAIN_LABELS: tuple[str, ...] = tuple(
     for f in dataclasses.fields(CascadeGains)
     for k in (f.metadata["keys"] or ("",))
 )
+#: The signals between the cascade's levels where a loop can be broken (and a loop-gain factor
+#: applied), ``<level>_<axis>``: the body-rate setpoint [rad/s], the attitude setpoint (roll and
+#: pitch as the tilt of the thrust direction in the heading frame, ``sin`` of the angle [rad at
+#: small angles]; yaw the heading [rad]), the acceleration setpoint [m/s^2], the velocity
+#: setpoint [m/s], and the collective thrust's deviation from the hover thrust ``m g`` [N] (so that
+#: a loop-gain factor there scales the thrust's feedback, not the weight it carries). The torques
+#: and rotor speeds are the closed loop's (:data:`symquad.loop.actuator.BREAK_POINTS`).
+CASCADE_BREAK_POINTS: tuple[str, ...] = (
+    tuple(f"rate_sp_{a}" for a in ("roll", "pitch", "yaw"))
+    + tuple(f"att_sp_{a}" for a in ("roll", "pitch", "yaw"))
+    + tuple(f"acc_sp_{a}" for a in "xyz")
+    + tuple(f"vel_sp_{a}" for a in "xyz")
+    + ("thrust",)
+)
+#: Units of :data:`CASCADE_BREAK_POINTS`.
+CASCADE_BREAK_UNITS: tuple[str, ...] = ("rad/s",) * 3 + ("rad",) * 3 + ("m/s^2",) * 3 + ("m/s",) * 3 + ("N",)
+#: The break points the multi-rate cascade samples at the outer rate (held over ``outer_ratio`` periods).
+OUTER_BREAK_POINTS: tuple[str, ...] = tuple(
+    b
+    for b in CASCADE_BREAK_POINTS
+    if b.startswith(("att_sp_roll", "att_sp_pitch", "acc_sp", "vel_sp")) or b == "thrust"
+)
+_LOOP_GAIN_LABELS = tuple(f"loop_gain_{b}" for b in CASCADE_BREAK_POINTS)
 #: The cascade's numeric vector ``k``: gains and limits (:meth:`CascadeGains.vector_values`), the
-#: period and the plant constants the law uses, and the mixer and allocation matrices (column-major).
+#: period and the plant constants the law uses, ``tan(tilt_max)``, the mixer and allocation matrices (column-major),
+#: a loop-gain factor at each of :data:`CASCADE_BREAK_POINTS` (1: the loop as designed) and the
+#: outer loops' rate divider ``outer_ratio``.
 CASCADE_VECTOR_LAYOUT = VectorLayout(
     "k",
     _GAIN_LABELS
-    + ("period", "mass", "gravity", "drag", "Ixx", "Iyy", "Izz", "w_max", "max_thrust")
+    + ("period", "mass", "gravity", "drag", "Ixx", "Iyy", "Izz", "w_max", "max_thrust", "tan_tilt_max")
     + tuple(f"mix{i}{j}" for j in range(4) for i in range(4))
-    + tuple(f"alloc{i}{j}" for j in range(4) for i in range(4)),
+    + tuple(f"alloc{i}{j}" for j in range(4) for i in range(4))
+    + _LOOP_GAIN_LABELS
+    + ("outer_ratio",),
     {
         "inertia": ("Ixx", "Iyy", "Izz"),
         "mix": tuple(f"mix{i}{j}" for j in range(4) for i in range(4)),
         "alloc": tuple(f"alloc{i}{j}" for j in range(4) for i in range(4)),
+        "loop_gains": _LOOP_GAIN_LABELS,
     },
 )
+_MEMORY_GROUPS = ("vel_int", "rate_int", "vel_prev", "rate_prev", "thrust_held")
 #: The controller's memory ``z``: velocity integrators [m/s^2], rate integrators [rad/s^2] (both
-#: in the units of the term they add), the previous velocity [m/s] and body-rate [rad/s] samples.
+#: in the units of the term they add), the previous velocity [m/s] and body-rate [rad/s] samples,
+#: the thrust vector the outer loops hold [N] and the phase of the outer loops (0 when they run).
 CASCADE_STATE_LAYOUT = VectorLayout(
     "z",
-    tuple(f"{g}_{a}" for g in ("vel_int", "rate_int", "vel_prev", "rate_prev") for a in "xyz"),
-    {g: tuple(f"{g}_{a}" for a in "xyz") for g in ("vel_int", "rate_int", "vel_prev", "rate_prev")},
+    tuple(f"{g}_{a}" for g in _MEMORY_GROUPS for a in "xyz") + ("outer_phase",),
+    {g: tuple(f"{g}_{a}" for a in "xyz") for g in _MEMORY_GROUPS},
+)
+#: Units of :data:`CASCADE_STATE_LAYOUT`.
+CASCADE_STATE_UNITS: tuple[str, ...] = (
+    ("m/s^2",) * 3 + ("rad/s^2",) * 3 + ("m/s",) * 3 + ("rad/s",) * 3 + ("N",) * 3 + ("-",)
 )
 #: The trajectory's setpoint ``r``: position [m], velocity and acceleration feed-forward [m/s,
 #: m/s^2], yaw [rad].
@@ -413,6 +463,8 @@ CASCADE_SETPOINT_LAYOUT = VectorLayout(
         "acceleration": ("ax_ff", "ay_ff", "az_ff"),
     },
 )
+#: Units of :data:`CASCADE_SETPOINT_LAYOUT`.
+CASCADE_SETPOINT_UNITS: tuple[str, ...] = ("m",) * 3 + ("m/s",) * 3 + ("m/s^2",) * 3 + ("rad",)
 
 
 # --- the law, stage by stage -----------------------------------------------------------------
@@ -423,7 +475,16 @@ def _clip(v: Any, lim: Any) -> Any:
 
 
 def _norm(v: Any) -> Any:
+    """The Euclidean norm of a vector that is never zero (a direction's, a thrust vector's)."""
     return ca.sqrt(ca.sumsqr(v))
+
+
+def _norm0(v: Any) -> Any:
+    """The norm of a vector that is zero at hover (a horizontal setpoint or thrust): the same value,
+    with derivative 0 at the origin instead of sqrt's infinite one, so that the Jacobians at hover are
+    finite (the exact linearisation of the cascade)."""
+    s = ca.sumsqr(v)
+    return ca.if_else(s > 0, ca.sqrt(s), 0)
 
 
 def attitude_error(R: Any, R_sp: Any) -> Any:
@@ -474,22 +535,32 @@ def acceleration_to_thrust(a_sp: Any, vz: Any, q: dict[str, Any]) -> dict[str, A
     dict
         ``F`` (3, thrust vector [N]), ``T`` (its norm [N]), ``b3`` (its direction), ``b3_tilt``
         (the direction after the tilt limit, before saturation).
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> from symquad import presets
+    >>> ctl = cascade_controller(presets.gibiansky())
+    >>> q = CASCADE_VECTOR_LAYOUT.unpack(ctl.vector())
+    >>> F = acceleration_to_thrust(ca.DM([0, 0, 0]), 0.0, q)["F"]
+    >>> round(float(F[2]), 9) == round(ctl.params.mass * ctl.params.gravity, 9)
+    True
     """
     m, g, kd, t_max = q["mass"], q["gravity"], q["drag"], q["max_thrust"]
-    d = ca.vertcat(a_sp[0], a_sp[1], g)
-    d = d / _norm(d)
-    # tilt limit (ControlMath::limitTilt): rotate d towards vertical, keeping its azimuth
-    horiz = _norm(d[0:2])
-    tilt = ca.atan2(horiz, d[2])
-    tilt_l = ca.fmin(tilt, q["tilt_max"])
-    scale = ca.if_else(horiz > 1e-12, ca.sin(tilt_l) / ca.fmax(horiz, 1e-12), 0)
-    b3 = ca.vertcat(d[0] * scale, d[1] * scale, ca.cos(tilt_l))
+    # tilt limit (ControlMath::limitTilt: d = (a_x, a_y, g) turned towards vertical, keeping its
+    # azimuth): tilt <= tilt_max is |d_xy| <= g tan(tilt_max), so the horizontal part is scaled down
+    # to that, no trigonometry in the step
+    horiz = _norm0(a_sp[0:2])
+    lim = g * q["tan_tilt_max"]
+    scale = ca.if_else(horiz > lim, lim / ca.fmax(horiz, 1e-12), 1)
+    d = ca.vertcat(a_sp[0] * scale, a_sp[1] * scale, g)
+    b3 = d / _norm(d)
     T = (m * (a_sp[2] + g) + kd * vz) / b3[2]
     T = ca.fmax(T, q["thrust_min"] * t_max)
     F = T * b3
     # vertical priority (PositionControl::_velocityControl)
     tm = q["thrust_max"] * t_max
-    fxy = _norm(F[0:2])
+    fxy = _norm0(F[0:2])
     keep = ca.fmin(fxy, q["thrust_xy_margin"] * tm)
     fz = ca.fmin(F[2], ca.sqrt(tm**2 - keep**2))
     fxy_max = ca.sqrt(ca.fmax(tm**2 - fz**2, 0))
@@ -499,14 +570,14 @@ def acceleration_to_thrust(a_sp: Any, vz: Any, q: dict[str, Any]) -> dict[str, A
     return {"F": F, "T": Tn, "b3": F / Tn, "b3_tilt": b3}
 
 
-def cascade_law(x: Any, z: Any, r: Any, k: Any, rates: Any = None) -> dict[str, Any]:
+def cascade_law(x: Any, z: Any, r: Any, k: Any, rates: Any = None, perturb: dict | None = None) -> dict[str, Any]:
     """One sample of the cascade as expressions (any CasADi type).
 
     Parameters
     ----------
     x : shape (12,)
         Plant state (or its estimate), order :data:`~symquad.model.equations.STATE_LABELS`.
-    z : shape (12,)
+    z : shape (len(CASCADE_STATE_LAYOUT),)
         The controller's memory, :data:`CASCADE_STATE_LAYOUT`.
     r : shape (10,)
         The setpoint, :data:`CASCADE_SETPOINT_LAYOUT`.
@@ -515,21 +586,47 @@ def cascade_law(x: Any, z: Any, r: Any, k: Any, rates: Any = None) -> dict[str, 
     rates : shape (3,), optional
         Body rates the rate loop reads [rad/s] (the filtered gyro of
         :mod:`symquad.control.sensors`); ``x[9:12]`` by default.
+    perturb : dict, optional
+        Break point name (:data:`CASCADE_BREAK_POINTS`) -> an expression added to that signal on
+        its way down the cascade, after its loop-gain factor ``loop_gain_<name>`` of ``k``: the
+        loop opened there (:mod:`symquad.analysis.loop_breaking`).
 
     Returns
     -------
     dict
-        ``gamma`` (4, clamped squared rotor speeds), ``w`` (4, rad/s), ``z_next`` (12), ``v_cmd``
-        (``T, tau`` commanded), ``v_sat``, ``n_sat``, and the signals between the levels:
+        ``gamma`` (4, clamped squared rotor speeds), ``w`` (4, rad/s), ``z_next``, ``v_cmd``
+        (``T, tau`` commanded), ``v_sat``, ``n_sat``, the signals between the levels:
         ``vel_sp`` (3), ``acc_sp`` (3), ``thrust_sp`` (3, N), ``R_sp`` (3x3, flattened
-        column-major, 9), ``att_err`` (3), ``rate_sp`` (3), ``alpha`` (3, rad/s^2).
+        column-major, 9), ``att_err`` (3), ``rate_sp`` (3), ``alpha`` (3, rad/s^2), and ``taps``:
+        each break point's value before its factor and perturbation, by name.
+
+    Notes
+    -----
+    With ``outer_ratio = N > 1`` the outer loops (position, velocity, acceleration to thrust
+    vector) run when ``outer_phase`` is 0, every ``N`` samples, with the period ``N period`` in
+    their integrator and derivative; in between the thrust vector is held (``thrust_held``).
+    The attitude setpoint follows from the held thrust direction and the current yaw setpoint.
     """
+    perturb = dict(perturb or {})
+    unknown = sorted(set(perturb) - set(CASCADE_BREAK_POINTS))
+    if unknown:
+        raise ParameterError(f"perturb: unknown break point {unknown[0]!r}; allowed: {', '.join(CASCADE_BREAK_POINTS)}")
     q = CASCADE_VECTOR_LAYOUT.unpack(k)
     zz = CASCADE_STATE_LAYOUT.unpack(z)
     rr = CASCADE_SETPOINT_LAYOUT.unpack(r)
     dt = q["period"]
+    ratio = q["outer_ratio"]
+    dt_outer = ratio * dt
     pos, vel = x[0:3], x[3:6]
     w = x[9:12] if rates is None else rates
+    taps: dict[str, Any] = {}
+
+    def cut(name: str, value: Any) -> Any:
+        taps[name] = value
+        return value * q[f"loop_gain_{name}"] + perturb.get(name, 0)
+
+    def cut3(level: str, axes: tuple[str, ...] | str, v: Any) -> Any:
+        return ca.vertcat(*[cut(f"{level}_{a}", v[i]) for i, a in enumerate(axes)])
 
     def axis3(name: str) -> Any:
         return ca.vertcat(q[f"{name}_xy"], q[f"{name}_xy"], q[f"{name}_z"])
@@ -537,33 +634,56 @@ def cascade_law(x: Any, z: Any, r: Any, k: Any, rates: Any = None) -> dict[str, 
     def rot3(name: str) -> Any:
         return ca.vertcat(q[f"{name}_roll_pitch"], q[f"{name}_roll_pitch"], q[f"{name}_yaw"])
 
+    # --- the outer loops (every outer_ratio samples) -------------------------------------
     # position P + velocity feed-forward, velocity limits (xy by norm, z per component)
     v_sp = axis3("pos_p") * (rr["position"] - pos) + rr["velocity"]
-    nxy = _norm(v_sp[0:2])
+    nxy = _norm0(v_sp[0:2])
     sxy = ca.if_else(nxy > q["vel_max_xy"], q["vel_max_xy"] / ca.fmax(nxy, 1e-12), 1)
-    v_sp = ca.vertcat(v_sp[0] * sxy, v_sp[1] * sxy, _clip(v_sp[2], q["vel_max_z"]))
+    v_sp = cut3("vel_sp", "xyz", ca.vertcat(v_sp[0] * sxy, v_sp[1] * sxy, _clip(v_sp[2], q["vel_max_z"])))
     # velocity PID (D on the measurement, backward difference), integrator in acceleration units
     e_v = v_sp - vel
-    dv = (vel - zz["vel_prev"]) / dt
-    a_sp = axis3("vel_p") * e_v + zz["vel_int"] - axis3("vel_d") * dv + rr["acceleration"]
-    vel_int = _clip(zz["vel_int"] + axis3("vel_i") * e_v * dt, axis3("vel_int_max"))
-    # thrust vector and attitude setpoint
+    dv = (vel - zz["vel_prev"]) / dt_outer
+    # the model's horizontal drag along the reference velocity fed forward (the vertical drag is
+    # compensated in the thrust, from the measured velocity): with it the flatness feed-forward
+    # of a trajectory is exact (symquad.control.missions.flatness_feedforward)
+    drag_ff = q["drag"] / q["mass"] * ca.vertcat(rr["velocity"][0], rr["velocity"][1], 0)
+    a_ff = rr["acceleration"] + drag_ff
+    a_sp = cut3("acc_sp", "xyz", axis3("vel_p") * e_v + zz["vel_int"] - axis3("vel_d") * dv + a_ff)
+    vel_int = _clip(zz["vel_int"] + axis3("vel_i") * e_v * dt_outer, axis3("vel_int_max"))
     th = acceleration_to_thrust(a_sp, vel[2], q)
-    R_sp = thrust_to_attitude(th["b3"], rr["yaw_ref"])
+    run = zz["outer_phase"] < 0.5
+    F = ca.if_else(run, th["F"], zz["thrust_held"])
+    vel_int = ca.if_else(run, vel_int, zz["vel_int"])
+    vel_prev = ca.if_else(run, vel, zz["vel_prev"])
+    phase = ca.if_else(zz["outer_phase"] + 1 > ratio - 0.5, 0, zz["outer_phase"] + 1)
+    # --- the attitude setpoint: the held thrust direction, tilt in the heading frame, and the yaw
+    T = _norm(F)
+    b3 = F / T
+    # the heading first (its sine and cosine serve the tilt's frame and the setpoint's), then the
+    # tilt of the thrust direction in that heading's frame: pitch along its x, roll about it
+    yaw = cut("att_sp_yaw", rr["yaw_ref"])
+    cy, sy = ca.cos(yaw), ca.sin(yaw)
+    pitch_sp = cut("att_sp_pitch", cy * b3[0] + sy * b3[1])
+    roll_sp = cut("att_sp_roll", sy * b3[0] - cy * b3[1])
+    bh = ca.vertcat(pitch_sp, -roll_sp, b3[2])
+    bh = bh / _norm(bh)
+    b3 = ca.vertcat(cy * bh[0] - sy * bh[1], sy * bh[0] + cy * bh[1], bh[2])
+    R_sp = thrust_to_attitude(b3, yaw)
     R = rotation_matrix(x[6], x[7], x[8])
     e_att = attitude_error(R, R_sp)
-    w_sp = _clip(rot3("att_p") * e_att, rot3("rate_max"))
-    # rate PID with feed-forward
+    w_sp = cut3("rate_sp", ("roll", "pitch", "yaw"), _clip(rot3("att_p") * e_att, rot3("rate_max")))
+    # --- rate PID with feed-forward
     e_w = w_sp - w
     dw = (w - zz["rate_prev"]) / dt
     alpha = rot3("rate_p") * e_w + zz["rate_int"] - rot3("rate_d") * dw + rot3("rate_ff") * w_sp
     rate_int = _clip(zz["rate_int"] + rot3("rate_i") * e_w * dt, rot3("rate_int_max"))
     tau = q["inertia"] * alpha
-    v_cmd = ca.vertcat(th["T"], tau)
+    hover = q["mass"] * q["gravity"]  # the thrust break carries the deviation from the hover thrust
+    v_cmd = ca.vertcat(hover + cut("thrust", T - hover), tau)
     mix = ca.reshape(q["mix"], 4, 4)
     alloc = ca.reshape(q["alloc"], 4, 4)
     gamma, n_sat, v_sat = mix_and_clamp(v_cmd, mix, alloc, q["w_max"])
-    z_next = ca.vertcat(vel_int, rate_int, vel, w)
+    z_next = ca.vertcat(vel_int, rate_int, vel_prev, w, F, phase)
     return {
         "gamma": gamma,
         "w": ca.sqrt(gamma),
@@ -573,11 +693,12 @@ def cascade_law(x: Any, z: Any, r: Any, k: Any, rates: Any = None) -> dict[str, 
         "n_sat": n_sat,
         "vel_sp": v_sp,
         "acc_sp": a_sp,
-        "thrust_sp": th["F"],
+        "thrust_sp": F,
         "R_sp": ca.reshape(R_sp, 9, 1),
         "att_err": e_att,
         "rate_sp": w_sp,
         "alpha": alpha,
+        "taps": taps,
     }
 
 
@@ -598,9 +719,33 @@ _OUTPUTS = (
 )
 
 
+def _loop_gains_argument(value: Any, base: tuple[float, ...] | None = None) -> tuple[float, ...]:
+    """Loop-gain factors as a tuple in :data:`CASCADE_BREAK_POINTS` order from None, a dict or a tuple."""
+    if value is None:
+        return (1.0,) * len(CASCADE_BREAK_POINTS)
+    if isinstance(value, dict):
+        check_keys("loop_gains", value, CASCADE_BREAK_POINTS, what="break point")
+        out = dict(zip(CASCADE_BREAK_POINTS, base or (1.0,) * len(CASCADE_BREAK_POINTS), strict=True))
+        out.update({name: as_float(f"loop_gains[{name!r}]", v) for name, v in value.items()})
+        return tuple(out[b] for b in CASCADE_BREAK_POINTS)
+    return tuple(float(v) for v in as_vector("loop_gains", value, len(CASCADE_BREAK_POINTS)))
+
+
+@functools.lru_cache(maxsize=1)
+def _cascade_function() -> ca.Function:
+    """``cascade(x, z, r, k)``: the law as one SX Function (the same for every controller; built once)."""
+    x = ca.SX.sym("x", N_STATES)
+    z = ca.SX.sym("z", len(CASCADE_STATE_LAYOUT))
+    r = ca.SX.sym("r", len(CASCADE_SETPOINT_LAYOUT))
+    k = ca.SX.sym("k", len(CASCADE_VECTOR_LAYOUT))
+    ex = cascade_law(x, z, r, k)
+    return ca.Function("cascade", [x, z, r, k], [ex[n] for n in _OUTPUTS], ["x", "z", "r", "k"], list(_OUTPUTS))
+
+
 @dataclass(frozen=True)
 class CascadeController:
-    """The cascade bound to a parameter set, its gains and its period. Build it with :func:`cascade_controller`.
+    """The cascade bound to a parameter set, its gains, its period and its reference. Build it with
+    :func:`cascade_controller`; change it with :meth:`replace`.
 
     Attributes
     ----------
@@ -608,7 +753,14 @@ class CascadeController:
         The parameter set the controller is designed for (mass, drag, inertia, allocation, ``w_max``).
     gains : CascadeGains
     period : float
-        Controller period [s].
+        Controller period [s] (the rate and attitude loops').
+    reference : Trajectory or None
+        What it flies (:mod:`symquad.control.missions`); None: hold the start position and heading.
+    loop_gains : tuple of float
+        A factor at each of :data:`CASCADE_BREAK_POINTS` (1: as designed): the nonlinear flight
+        with a loop's gain changed, for validating its margins.
+    outer_ratio : int
+        The outer loops (position, velocity, thrust vector) run every ``outer_ratio`` periods.
     function : casadi.Function
         ``cascade(x, z, r, k) -> gamma, w, z_next, ...`` (the outputs of :func:`cascade_law`).
     """
@@ -617,6 +769,9 @@ class CascadeController:
     gains: CascadeGains
     period: float
     function: ca.Function = field(repr=False, compare=False)
+    reference: Any = None
+    loop_gains: tuple[float, ...] = (1.0,) * len(CASCADE_BREAK_POINTS)
+    outer_ratio: int = 1
 
     def vector(self) -> np.ndarray:
         """The numeric vector ``k``, order :data:`CASCADE_VECTOR_LAYOUT` (a copy)."""
@@ -634,18 +789,82 @@ class CascadeController:
             "inertia": (p.Ixx, p.Iyy, p.Izz),
             "w_max": p.w_max,
             "max_thrust": p.max_thrust,
+            "tan_tilt_max": math.tan(self.gains.tilt_max),
             "mix": mixer_matrix(p).ravel(order="F"),
             "alloc": allocation_matrix(p).ravel(order="F"),
+            "loop_gains": self.loop_gains,
+            "outer_ratio": float(self.outer_ratio),
         }
         v = np.full(len(CASCADE_VECTOR_LAYOUT), np.nan)
         for key, val in values.items():
             v[CASCADE_VECTOR_LAYOUT.slice(key)] = val
         return v
 
+    def loop_gain(self, name: str) -> float:
+        """The loop-gain factor at a break point of :data:`CASCADE_BREAK_POINTS`."""
+        as_choice("name", name, CASCADE_BREAK_POINTS)
+        return self.loop_gains[CASCADE_BREAK_POINTS.index(name)]
+
+    def replace(self, **changes: Any) -> CascadeController:
+        """A copy with some of ``params``, ``gains`` (a :class:`CascadeGains`, or a ``[cascade]`` table over
+        the current gains), ``period``, ``reference``, ``loop_gains`` (a dict changes the named factors
+        only) or ``outer_ratio`` changed, validated again.
+
+        Examples
+        --------
+        >>> from symquad import presets
+        >>> ctl = cascade_controller(presets.gibiansky())
+        >>> ctl.replace(loop_gains={"acc_sp_x": 1.5}).loop_gain("acc_sp_x")
+        1.5
+        """
+        allowed = ("params", "gains", "period", "reference", "loop_gains", "outer_ratio")
+        check_keys("CascadeController", changes, allowed, what="field")
+        gains = changes.get("gains", self.gains)
+        if isinstance(gains, dict):
+            gains = cascade_from_table(gains, self.gains)
+        loop = changes.get("loop_gains", self.loop_gains)
+        return cascade_controller(
+            changes.get("params", self.params),
+            gains,
+            period=changes.get("period", self.period),
+            reference=changes.get("reference", self.reference),
+            loop_gains=_loop_gains_argument(loop, self.loop_gains) if isinstance(loop, dict) else loop,
+            outer_ratio=changes.get("outer_ratio", self.outer_ratio),
+        )
+
     def initial_memory(self, x0: Any) -> np.ndarray:
-        """The memory at the start of a flight from ``x0``: integrators zero, previous samples at ``x0``."""
+        """The memory at the start of a flight from ``x0``: integrators zero, previous samples at ``x0``,
+        the held thrust the hover thrust (overwritten at once: the outer loops run at the first sample),
+        the outer phase 0."""
         xv = as_vector("x0", x0, N_STATES)
-        return np.concatenate([np.zeros(6), xv[3:6], xv[9:12]])
+        hover = self.params.mass * self.params.gravity
+        return np.concatenate([np.zeros(6), xv[3:6], xv[9:12], [0.0, 0.0, hover], [0.0]])
+
+    def setpoints(self, times: Any, x0: Any = None) -> np.ndarray:
+        """The setpoint vectors ``r`` (N, len(CASCADE_SETPOINT_LAYOUT)) at the given times [s]: the
+        reference's, or (reference None) holding the position and heading of ``x0`` (the origin by default).
+
+        Examples
+        --------
+        >>> from symquad import presets
+        >>> ctl = cascade_controller(presets.gibiansky())
+        >>> ctl.setpoints([0.0, 1.0], [1, 2, 3] + [0] * 9)[1].tolist()
+        [1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        """
+        t = np.atleast_1d(np.asarray(times, dtype=float))
+        if self.reference is None:
+            xv = np.zeros(N_STATES) if x0 is None else as_vector("x0", x0, N_STATES)
+            row = np.zeros(len(CASCADE_SETPOINT_LAYOUT))
+            row[CASCADE_SETPOINT_LAYOUT.slice("position")] = xv[0:3]
+            row[CASCADE_SETPOINT_LAYOUT.index("yaw_ref")] = xv[8]
+            return np.tile(row, (len(t), 1))
+        out = np.asarray(self.reference.setpoint(t), dtype=float)
+        if out.shape != (len(t), len(CASCADE_SETPOINT_LAYOUT)) or not np.all(np.isfinite(out)):
+            raise ParameterError(
+                f"reference {self.reference!r} gave setpoints of shape {out.shape} (or non-finite values); "
+                f"needs ({len(t)}, {len(CASCADE_SETPOINT_LAYOUT)}) finite numbers"
+            )
+        return out
 
     def evaluate(self, x: Any, r: Any, z: Any = None) -> dict[str, np.ndarray]:
         """One controller sample numerically (memory :meth:`initial_memory` of ``x`` by default).
@@ -666,7 +885,13 @@ class CascadeController:
 
 
 def cascade_controller(
-    params: QuadParams, gains: CascadeGains | dict | None = None, *, period: float = DEFAULT_PERIOD
+    params: QuadParams,
+    gains: CascadeGains | dict | None = None,
+    *,
+    period: float = DEFAULT_PERIOD,
+    reference: Any = None,
+    loop_gains: Any = None,
+    outer_ratio: int = 1,
 ) -> CascadeController:
     """The cascade for a parameter set.
 
@@ -678,11 +903,27 @@ def cascade_controller(
         by default.
     period : float
         Controller period [s].
+    reference : Trajectory, optional
+        What to fly (:mod:`symquad.control.missions`: :class:`~symquad.control.missions.HoldPoint`,
+        :class:`~symquad.control.missions.Circle`, a mission's
+        :meth:`~symquad.control.missions.WaypointMission.trajectory`, ...); None: hold the start.
+    loop_gains : dict or sequence, optional
+        Loop-gain factors at :data:`CASCADE_BREAK_POINTS` (by name, the rest 1).
+    outer_ratio : int
+        The outer loops run every ``outer_ratio`` controller periods (1: all at the period).
 
     Raises
     ------
     ParameterError
         On a bad value.
+
+    Examples
+    --------
+    >>> from symquad import presets
+    >>> from symquad.control.missions import Circle
+    >>> ctl = cascade_controller(presets.gibiansky(), reference=Circle(radius=2.0, speed=1.0), outer_ratio=2)
+    >>> ctl.outer_ratio, ctl.setpoints([0.0]).shape
+    (2, (1, 10))
     """
     if not isinstance(params, QuadParams):
         raise ParameterError(f"params must be a QuadParams, got {type(params).__name__}")
@@ -696,10 +937,17 @@ def cascade_controller(
         g = gains
     else:
         raise ParameterError(f"gains must be a CascadeGains or a [cascade] table, got {gains!r}")
-    x = ca.SX.sym("x", N_STATES)
-    z = ca.SX.sym("z", len(CASCADE_STATE_LAYOUT))
-    r = ca.SX.sym("r", len(CASCADE_SETPOINT_LAYOUT))
-    k = ca.SX.sym("k", len(CASCADE_VECTOR_LAYOUT))
-    ex = cascade_law(x, z, r, k)
-    fn = ca.Function("cascade", [x, z, r, k], [ex[n] for n in _OUTPUTS], ["x", "z", "r", "k"], list(_OUTPUTS))
-    return CascadeController(params, g, period, fn)
+    if reference is not None and not isinstance(reference, Trajectory):
+        raise ParameterError(
+            f"reference must be a Trajectory of symquad.control.missions (HoldPoint, Circle, FigureEight, "
+            f"MinimumSnap) or None, got {type(reference).__name__}"
+        )
+    loops = _loop_gains_argument(loop_gains)
+    ratio = as_int("outer_ratio", outer_ratio, minimum=1)
+    if ratio > MAX_OUTER_RATIO:
+        raise ParameterError(f"outer_ratio must be at most {MAX_OUTER_RATIO}, got {ratio}")
+    return CascadeController(params, g, period, _cascade_function(), reference, loops, ratio)
+
+
+#: Largest :attr:`CascadeController.outer_ratio` (outer loops 100 times slower than the rate loop).
+MAX_OUTER_RATIO = 100

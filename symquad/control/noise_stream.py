@@ -1,21 +1,41 @@
 """A counter-based standard-normal stream: the sensor noise of a flight, the same in C and in numpy.
 
-A draw is a pure function of ``(flight seed, period k, channel c)``, so a flight's noise does not
+A draw is a pure function of ``(flight seed, period k, draw c)``, so a flight's noise does not
 depend on which thread runs it, on the order the flights run in or on how many there are: a batch
 of flights equals its single flights bit for bit. The generator is defined once here, as numpy
 (:func:`normal`, :func:`flight_noise`) and as C text (:data:`C_SOURCE`, pasted into the generated
 batch driver by :mod:`symquad.codegen.batch_loop`):
 
-* the hash is SplitMix64's finaliser ``mix`` (Steele, Lea and Flood 2014), keyed by the seed:
-  ``h_j = mix(mix(seed) ^ mix(64 k + 2 c + j))`` for ``j = 0, 1`` (channels ``c < 32``);
-* two uniforms ``u1 = ((h_0 >> 11) + 1) 2^-53`` in ``(0, 1]`` and ``u2 = (h_1 >> 11) 2^-53`` in
-  ``[0, 1)``, exact in double precision;
-* Box-Muller: ``z = sqrt(-2 log u1) cos(2 pi u2)``.
+* the hash is SplitMix64 (Steele, Lea and Flood 2014; ``mix(z)`` is its step and finaliser,
+  ``z + 0x9E3779B97F4A7C15`` mixed), keyed by the seed: the period's key
+  ``h_k = mix(mix(seed) ^ mix(k))``, and the 64-bit words of draw ``c < 64`` are
+  ``r_j = mix(h_k + (c + 64 j) * 0x9E3779B97F4A7C15)`` for ``j = 0, 1, ...`` (the SplitMix64
+  stream of state ``h_k``, its outputs ``c``, ``c + 64``, ... for draw ``c``; nearly every draw
+  uses ``r_0`` only);
+* the draw is Marsaglia and Tsang's ziggurat (2000) with 256 layers of equal area ``v``
+  (widths ``0 = x_0 < x_1 < ... < x_255 = R``; layer ``i >= 1`` spans ``[0, x_i]`` between the
+  heights ``f_i`` and ``f_(i-1)``, layer 0 is the base strip of width ``v / f(R)`` with the tail
+  beyond ``R``): of ``r = r_0``, the layer ``i = r & 255``, the sign ``(r >> 8) & 1`` and the
+  52-bit integer ``a = (r >> 9) & (2^52 - 1)`` give ``x = a w_i`` (``w_i`` the layer's width
+  times ``2^-52``); ``x`` is returned (with its sign) when ``a < k_i``, i.e. exactly when
+  ``a w_i < x_(i-1)`` (in the base strip ``< R``) in real arithmetic: about 98.5 % of draws, at
+  the cost of one hash, a multiplication and a comparison;
+* otherwise (the rare fallbacks, exact): in layer 0 (the base strip with the tail beyond
+  ``R = x_255``) Marsaglia's tail method, ``xx = -log1p(-u) / R``, ``yy = -log1p(-u')`` from the
+  next words until ``yy + yy > xx^2``, then ``R + xx`` with the sign; in a layer ``i >= 1`` the wedge test
+  ``(f_(i-1) - f_i) u + f_i < exp(-x^2 / 2)`` with the next word's ``u``, and a rejected draw
+  starts again from the next word. ``u = (r_j >> 11) 2^-53``, ``f_i = exp(-x_i^2 / 2)``.
 
-The integer steps are exact in both languages; ``sqrt`` is correctly rounded (IEEE 754), and
-``log`` and ``cos`` are the C library's in both (numpy's own vectorised ``log`` and ``cos`` may
-round differently, so the numpy side calls :func:`math.log` and :func:`math.cos`, which are the C
-library's). The generated C must be compiled without ``-ffast-math`` (symquad's default flags).
+The tables (:data:`ZIGGURAT_LAYERS` layers: ``w``, ``k`` and ``f``) are computed once, here, in
+double precision, and written into :data:`C_SOURCE` as exact hexadecimal constants, so both
+sides read the same numbers; the layers' areas agree with ``v`` to 1.4e-13 relative (``R`` is
+solved so that the top layer closes at ``x = 0``; the test suite checks the areas in 40-digit
+arithmetic), which is the generator's only departure from the normal distribution besides the
+52-bit resolution of its uniforms. The integer steps and the one multiplication of the
+fast path are exact or correctly rounded in both languages; the fallbacks' ``log1p`` and ``exp``
+are the C library's in both (the numpy side calls :func:`math.log1p` and :func:`math.exp` on the
+few draws that need them). The generated C must be compiled without ``-ffast-math`` (symquad's
+default flags; the fallback keeps its products apart from its sums, so no fused multiply-add).
 
 The sensor errors of a period are ``n_k = bias + white * z(k, c) + w_k`` with the random walk
 ``w_k = w_(k-1) + walk * z(k, n_ch + c)``, ``w_(-1) = 0``; for the sensor chain
@@ -26,6 +46,7 @@ The sensor errors of a period are ``n_k = bias + white * z(k, c) + w_k`` with th
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 from typing import Any
 
 import numpy as np
@@ -37,6 +58,7 @@ from .sensors import N_NOISE, SensorChain
 __all__ = [
     "C_SOURCE",
     "MAX_CHANNELS",
+    "ZIGGURAT_LAYERS",
     "mix64",
     "flight_seeds",
     "sample_seeds",
@@ -46,16 +68,68 @@ __all__ = [
     "as_seeds",
 ]
 
-#: Channels a stream may have (white and walk draws each use one: ``2 n_ch <= MAX_CHANNELS``).
-MAX_CHANNELS = 32
+#: Draws a period may have (white and walk draws each use one: ``2 n_ch <= MAX_CHANNELS``).
+MAX_CHANNELS = 64
+#: Layers of the ziggurat (the low 8 bits of a draw's word choose one).
+ZIGGURAT_LAYERS = 256
 _M64 = (1 << 64) - 1
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M52 = (1 << 52) - 1
+_GOLDEN_INT = 0x9E3779B97F4A7C15
+_GOLDEN = np.uint64(_GOLDEN_INT)
 _C1, _C2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
-_TWO_PI = 6.283185307179586
 _2M53 = 2.0**-53
 
-#: The generator in C99 (static functions ``symquad_mix64`` and ``symquad_normal``), for a driver.
-C_SOURCE = r"""
+
+def _ziggurat_tables(n: int = ZIGGURAT_LAYERS) -> tuple[float, float, list[float], list[float], list[int], list[float]]:
+    """``(R, v, x, w, k, f)`` of Marsaglia and Tsang's ziggurat of the density ``exp(-x^2 / 2)``
+    with ``n`` layers: ``R`` (solved by bisection) closes the top layer at ``x = 0``."""
+
+    def f(x: float) -> float:
+        return math.exp(-0.5 * x * x)
+
+    def area(r: float) -> float:  # the base strip: r f(r) and the tail beyond r
+        return r * f(r) + math.sqrt(math.pi / 2) * math.erfc(r / math.sqrt(2.0))
+
+    def widths(r: float) -> tuple[list[float], float]:
+        """x_1 .. x_(n-1) = r from the top (x_0 = 0), and the top layer's excess f(x_1) + v / x_1 - 1."""
+        v, x, out = area(r), r, [r]
+        for _ in range(n - 2):
+            y = f(x) + v / x
+            if y >= 1.0:
+                return out, 1.0  # r too small: the layers reach the top before layer 1
+            x = math.sqrt(-2.0 * math.log(y))
+            out.append(x)
+        return out[::-1], f(x) + v / x - 1.0
+
+    lo, hi = 3.0, 4.5
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        lo, hi = (mid, hi) if widths(mid)[1] > 0 else (lo, mid)
+    r = lo
+    v = area(r)
+    xs = [0.0, *widths(r)[0]]  # x_0 = 0 (the top), ..., x_(n-1) = r
+    base = v / f(r)  # the base strip's width (its area v: the rectangle r f(r) and the tail)
+    scale = 2.0**-52
+    w = [base * scale] + [x * scale for x in xs[1:]]
+    # k_i = ceil(2^52 x_(i-1) / x_i): a < k_i exactly when a w_i < x_(i-1) (the layer below's width)
+    k = [math.ceil(Fraction(2**52) * Fraction(r) / Fraction(base))]
+    k += [math.ceil(Fraction(2**52) * Fraction(xs[i - 1]) / Fraction(xs[i])) for i in range(1, n)]
+    fs = [1.0] + [f(x) for x in xs[1:]]
+    return r, v, xs, w, k, fs
+
+
+_R, _V, _X, _W, _K, _F = _ziggurat_tables()
+_W_ARR, _K_ARR = np.array(_W), np.array(_K, dtype=np.uint64)
+
+
+def _c_table(ctype: str, name: str, values: list, fmt) -> str:
+    rows = [", ".join(fmt(v) for v in values[i : i + 4]) for i in range(0, len(values), 4)]
+    return f"static const {ctype} {name}[{len(values)}] = {{\n  " + ",\n  ".join(rows) + "};\n"
+
+
+_C_TEMPLATE = r"""
 static unsigned long long symquad_mix64(unsigned long long z) {
   z += 0x9E3779B97F4A7C15ULL;
   z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
@@ -63,20 +137,83 @@ static unsigned long long symquad_mix64(unsigned long long z) {
   return z ^ (z >> 31);
 }
 
-/* the standard normal draw of (key = symquad_mix64(seed), period k, channel c < 32) */
-static double symquad_normal(unsigned long long key, long long k, int c) {
-  unsigned long long base = ((unsigned long long) k << 6) + 2ULL * (unsigned long long) c;
-  unsigned long long h0 = symquad_mix64(key ^ symquad_mix64(base));
-  unsigned long long h1 = symquad_mix64(key ^ symquad_mix64(base + 1ULL));
-  double u1 = (double) ((h0 >> 11) + 1ULL) * 0x1.0p-53;
-  double u2 = (double) (h1 >> 11) * 0x1.0p-53;
-  return sqrt(-2.0 * log(u1)) * cos(6.283185307179586 * u2);
+/* Marsaglia and Tsang's ziggurat, 256 layers (symquad.control.noise_stream) */
+#define SYMQUAD_ZIG_R @R@
+@TABLES@
+/* the key of period k of a flight (key = symquad_mix64(seed)) */
+static inline unsigned long long symquad_period_key(unsigned long long key, long long k) {
+  return symquad_mix64(key ^ symquad_mix64((unsigned long long) k));
+}
+
+/* word j of draw c < 64 of the period whose key is hk: output c + 64 j of the SplitMix64 stream of hk */
+static inline unsigned long long symquad_word(unsigned long long hk, int c, unsigned long long j) {
+  return symquad_mix64(hk + ((unsigned long long) c + 64ULL * j) * 0x9E3779B97F4A7C15ULL);
+}
+
+static inline double symquad_uniform(unsigned long long r) { return (double) (long long) (r >> 11) * 0x1.0p-53; }
+
+#if defined(__GNUC__)
+#define SYMQUAD_COLD __attribute__((noinline, cold))
+#else
+#define SYMQUAD_COLD
+#endif
+
+/* the rare fallbacks of draw c, whose first word r was not accepted at once: the tail and the wedges
+   (kept out of line, so that the fast path stays a few instructions) */
+SYMQUAD_COLD static double symquad_normal_slow(unsigned long long hk, int c, unsigned long long r) {
+  volatile double t;
+  double x, xx, yy;
+  unsigned long long a, j = 1;
+  int i;
+  for (;;) {
+    i = (int) (r & 255ULL);
+    a = (r >> 9) & 0xFFFFFFFFFFFFFULL;
+    x = (double) (long long) a * symquad_zig_w[i];
+    if (r & 256ULL) x = -x;
+    if (a < symquad_zig_k[i]) return x;
+    if (i == 0) {
+      for (;;) {
+        xx = -log1p(-symquad_uniform(symquad_word(hk, c, j++))) / SYMQUAD_ZIG_R;
+        yy = -log1p(-symquad_uniform(symquad_word(hk, c, j++)));
+        t = xx * xx;
+        if (yy + yy > t) return (r & 256ULL) ? -(SYMQUAD_ZIG_R + xx) : SYMQUAD_ZIG_R + xx;
+      }
+    }
+    t = (symquad_zig_f[i - 1] - symquad_zig_f[i]) * symquad_uniform(symquad_word(hk, c, j++));
+    if (t + symquad_zig_f[i] < exp(-0.5 * x * x)) return x;
+    r = symquad_word(hk, c, j++);
+  }
+}
+
+/* the standard normal draw c < 64 of the period whose key is hk */
+static inline double symquad_normal_at(unsigned long long hk, int c) {
+  unsigned long long r = symquad_word(hk, c, 0ULL);
+  int i = (int) (r & 255ULL);
+  unsigned long long a = (r >> 9) & 0xFFFFFFFFFFFFFULL;
+  double x = (double) (long long) a * symquad_zig_w[i];
+  if (a < symquad_zig_k[i]) return (r & 256ULL) ? -x : x;
+  return symquad_normal_slow(hk, c, r);
+}
+
+/* the standard normal draw c < 64 of (key = symquad_mix64(seed), period k) */
+static inline double symquad_normal(unsigned long long key, long long k, int c) {
+  return symquad_normal_at(symquad_period_key(key, k), c);
 }
 """
 
+#: The generator in C99 (static functions ``symquad_mix64``, ``symquad_period_key``,
+#: ``symquad_normal_at(period key, c)`` and ``symquad_normal(key, k, c)``, and the ziggurat's
+#: tables), for a driver.
+C_SOURCE = _C_TEMPLATE.replace("@R@", _R.hex()).replace(
+    "@TABLES@",
+    _c_table("double", "symquad_zig_w", _W, float.hex)
+    + _c_table("unsigned long long", "symquad_zig_k", _K, lambda v: f"{v}ULL")
+    + _c_table("double", "symquad_zig_f", _F, float.hex),
+)
+
 
 def mix64(z: Any) -> np.ndarray:
-    """SplitMix64's finaliser of unsigned 64-bit integers (arrays of ``uint64``; wraps modulo 2^64).
+    """SplitMix64's step and finaliser of unsigned 64-bit integers (arrays of ``uint64``; wraps modulo 2^64).
 
     Examples
     --------
@@ -142,8 +279,49 @@ def sample_seeds(seed: Any, index: Any) -> np.ndarray:
         return mix64(key + idx.astype(np.uint64))
 
 
+def _mix_int(z: int) -> int:
+    """:func:`mix64` of one Python integer (the fallbacks' scalar hash)."""
+    z = (z + _GOLDEN_INT) & _M64
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _M64
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _M64
+    return z ^ (z >> 31)
+
+
+def _slow(hk: int, c: int, r: int) -> float:
+    """The fallbacks of draw ``c`` of the period keyed ``hk`` whose first word ``r`` was not accepted at
+    once: :data:`C_SOURCE`'s ``symquad_normal_slow``, step for step."""
+
+    def uniform(j: int) -> float:
+        return (_mix_int((hk + (c + MAX_CHANNELS * j) * _GOLDEN_INT) & _M64) >> 11) * _2M53
+
+    j = 1
+    while True:
+        i, a, neg = r & 255, (r >> 9) & _M52, bool(r & 256)
+        x = float(a) * _W[i]
+        if neg:
+            x = -x
+        if a < _K[i]:
+            return x
+        if i == 0:
+            while True:
+                xx = -math.log1p(-uniform(j)) / _R
+                yy = -math.log1p(-uniform(j + 1))
+                j += 2
+                if yy + yy > xx * xx:
+                    return -(_R + xx) if neg else _R + xx
+        u = uniform(j)
+        j += 1
+        if (_F[i - 1] - _F[i]) * u + _F[i] < math.exp(-0.5 * x * x):
+            return x
+        r = _mix_int((hk + (c + MAX_CHANNELS * j) * _GOLDEN_INT) & _M64)
+        j += 1
+
+
 def normal(seed: Any, k: Any, c: Any) -> np.ndarray:
-    """The standard normal draws of ``(seed, period k, channel c)``, broadcast; exactly :data:`C_SOURCE`'s.
+    """The standard normal draws of ``(seed, period k, draw c)``, broadcast; exactly :data:`C_SOURCE`'s.
+
+    The ziggurat's fast path is vectorised; the draws that need a fallback (about 1 %) are
+    finished one by one.
 
     Examples
     --------
@@ -156,17 +334,17 @@ def normal(seed: Any, k: Any, c: Any) -> np.ndarray:
     )
     if np.any(ks < 0) or np.any(cs < 0) or np.any(cs >= MAX_CHANNELS):
         raise ParameterError(f"periods must be >= 0 and channels in [0, {MAX_CHANNELS}), got k, c = {k!r}, {c!r}")
-    key = mix64(seeds)
-    base = (ks.astype(np.uint64) << np.uint64(6)) + (np.uint64(2) * cs.astype(np.uint64))
     with np.errstate(over="ignore"):
-        h0 = mix64(key ^ mix64(base))
-        h1 = mix64(key ^ mix64(base + np.uint64(1)))
-    u1 = ((h0 >> np.uint64(11)) + np.uint64(1)).astype(float) * _2M53
-    u2 = (h1 >> np.uint64(11)).astype(float) * _2M53
-    shape = u1.shape
-    logs = np.fromiter(map(math.log, u1.ravel().tolist()), float, u1.size).reshape(shape)
-    coss = np.fromiter(map(math.cos, (_TWO_PI * u2).ravel().tolist()), float, u2.size).reshape(shape)
-    return np.sqrt(-2.0 * logs) * coss
+        hk = mix64(mix64(seeds) ^ mix64(ks.astype(np.uint64)))
+        r = mix64(hk + cs.astype(np.uint64) * _GOLDEN)
+    i = (r & np.uint64(255)).astype(np.intp)
+    a = (r >> np.uint64(9)) & np.uint64(_M52)
+    x = a.astype(np.float64) * _W_ARR[i]
+    z = np.where((r & np.uint64(256)) != 0, -x, x)
+    slow = ~(a < _K_ARR[i])
+    if slow.any():
+        z[slow] = [_slow(int(h), int(cc), int(rr)) for h, cc, rr in zip(hk[slow], cs[slow], r[slow])]
+    return z
 
 
 def _check_parameters(params: Any) -> np.ndarray:

@@ -3,8 +3,9 @@
 The paper's controller reads the true angles and body rates. A :class:`SensorChain` describes
 what a flight stack reads instead, all parameters with units (field metadata, :func:`sensor_fields`):
 
-* a **gyro** sampled at the controller rate (``gyro_rate_multiple`` 1; higher multiples are
-  accepted here and refused by the closed loop for now), white noise of density
+* a **gyro** sampled at the controller rate or ``gyro_rate_multiple`` times per period (on the
+  plant's RK4 substeps: the filters run at that rate and the controller reads the newest filtered
+  sample; a multiple above 1 needs a chain without sensor errors for now), white noise of density
   ``gyro_noise`` [rad/s/sqrt(Hz)] (discrete standard deviation ``gyro_noise * sqrt(fs)``), a
   constant bias and a bias random walk per axis;
 * its **pipeline** as PX4 applies it: an optional notch ``(f0 [Hz], Q)``, then an optional
@@ -21,10 +22,13 @@ what a flight stack reads instead, all parameters with units (field metadata, :f
 :meth:`SensorChain.layout` is None and the closed loop is exactly the paper's.
 
 What changes the generated code is the :class:`SensorLayout` (which filters, which estimator);
-the numbers (cutoff, notch, ``tau_cf``) are the runtime vector ``s`` (:data:`SENSOR_VECTOR_LABELS`)
-and the sensor errors per sample are the input ``n`` (:data:`NOISE_LABELS`: bias plus noise, drawn
-in Python by :meth:`SensorChain.noise_sequence`). :func:`measure` is the controller side of the
-chain as expressions, for any control law (the PID here; a cascade reads ``rates`` and ``angles``).
+the numbers are the runtime vector ``s`` (:data:`SENSOR_VECTOR_LABELS`): the filters' coefficients
+and the complementary filter's gain, computed once per flight from the cutoff, the notch and
+``tau_cf`` at the gyro's sample rate (:meth:`SensorChain.vector`; with a symbolic cutoff for the
+tuner), so that a step does no trigonometry for them. The sensor errors per sample are the input
+``n`` (:data:`NOISE_LABELS`: bias plus noise, drawn in Python by :meth:`SensorChain.noise_sequence`).
+:func:`measure` is the controller side of the chain as expressions, for any control law (the PID
+here; a cascade reads ``rates`` and ``angles``).
 """
 
 from __future__ import annotations
@@ -46,14 +50,19 @@ __all__ = [
     "SensorChain",
     "SensorLayout",
     "ESTIMATORS",
+    "DEFAULT_TAU_CF",
     "NOISE_LABELS",
     "NOISE_UNITS",
     "N_NOISE",
     "SENSOR_VECTOR_LABELS",
     "N_S",
+    "ACCEL_STATE_LABELS",
+    "ESTIMATE_LABELS",
     "sensor_chain_from_table",
     "sensor_fields",
     "measure",
+    "gyro_filters",
+    "filter_states",
     "complementary_update",
     "specific_force",
 ]
@@ -61,15 +70,29 @@ __all__ = [
 #: The attitude estimators: the true angles, or the complementary filter.
 ESTIMATORS: tuple[str, ...] = ("ideal", "complementary")
 _AXES = ("wx", "wy", "wz")
+_TWO_PI = 2 * math.pi
 #: The sensor errors of one sample (the input ``n`` of the loop with sensors): gyro [rad/s],
 #: accelerometer [m/s^2] (body axes), heading [rad]; bias plus noise.
 NOISE_LABELS: tuple[str, ...] = ("gyro_x", "gyro_y", "gyro_z", "acc_x", "acc_y", "acc_z", "heading")
 #: Units of :data:`NOISE_LABELS`.
 NOISE_UNITS: tuple[str, ...] = ("rad/s",) * 3 + ("m/s^2",) * 3 + ("rad",)
 N_NOISE = len(NOISE_LABELS)
-#: The runtime sensor vector ``s``: cutoff [Hz], notch centre [Hz] and quality [-], ``tau_cf`` [s].
-SENSOR_VECTOR_LABELS: tuple[str, ...] = ("gyro_cutoff", "notch_f0", "notch_q", "tau_cf")
+#: The runtime sensor vector ``s`` (all dimensionless): the low-pass's ``b0, a1, a2`` (``b1 = 2 b0``,
+#: ``b2 = b0``), the notch's ``b0, b1, a2`` (``b2 = b0``, ``a1 = b1``) at the gyro's sample rate, and
+#: the complementary filter's gain ``T / (tau_cf + T)`` (:meth:`SensorChain.vector`).
+SENSOR_VECTOR_LABELS: tuple[str, ...] = ("lp_b0", "lp_a1", "lp_a2", "notch_b0", "notch_b1", "notch_a2", "cf_gain")
 N_S = len(SENSOR_VECTOR_LABELS)
+#: The accelerometer's sample as the loop keeps it (m/s^2): the thrust's specific force along the
+#: body's z axis and the rest of the specific force (drag and external force over the mass) in the
+#: inertial frame, ``f_body = acc_thrust e3 + R^T acc_e``; the rotation is then the next period's
+#: (the plant's first RK4 stage computes it), not a second one at the end of the period.
+ACCEL_STATE_LABELS: tuple[str, ...] = ("acc_thrust", "acc_ex", "acc_ey", "acc_ez")
+#: The complementary filter's states: the estimated angles [rad] and the sine and cosine of the
+#: estimated roll and pitch [-], kept from the period that computed them (the control law takes the
+#: cosines of the estimate; the next period's propagation needs both, of the same numbers).
+ESTIMATE_LABELS: tuple[str, ...] = (
+    "phi_est", "theta_est", "psi_est", "sin_phi_est", "cos_phi_est", "sin_theta_est", "cos_theta_est"
+)  # fmt: skip
 
 
 def _meta(unit: str, label: str) -> dict:
@@ -85,24 +108,32 @@ class SensorLayout:
     notch, lowpass : bool
         The gyro's notch and low-pass filters (two states per filter and axis each).
     estimator : str
-        One of :data:`ESTIMATORS`; ``"complementary"`` adds the three estimated angles and the
-        accelerometer's three samples of specific force.
+        One of :data:`ESTIMATORS`; ``"complementary"`` adds the estimate (:data:`ESTIMATE_LABELS`)
+        and the accelerometer's sample (:data:`ACCEL_STATE_LABELS`).
+    gyro_rate_multiple : int
+        Gyro samples (filter steps) per controller period, on the RK4 substeps (``n_substeps``
+        must be a multiple of it).
 
     Examples
     --------
     >>> lay = SensorLayout(lowpass=True)
     >>> lay.n_states, lay.state_labels()[:2], lay.tag
     (6, ['gyro_lp_x1_wx', 'gyro_lp_x2_wx'], 'lp')
+    >>> SensorLayout(lowpass=True, gyro_rate_multiple=4).tag
+    'lpg4'
     """
 
     notch: bool = False
     lowpass: bool = False
     estimator: str = "ideal"
+    gyro_rate_multiple: int = 1
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "notch", _as_flag("notch", self.notch))
         object.__setattr__(self, "lowpass", _as_flag("lowpass", self.lowpass))
         as_choice("estimator", self.estimator, ESTIMATORS)
+        multiple = as_int("gyro_rate_multiple", self.gyro_rate_multiple, minimum=1)
+        object.__setattr__(self, "gyro_rate_multiple", multiple)
 
     def state_labels(self) -> list[str]:
         """Names of the sensor states: notch, low-pass (``gyro_<f>_x<k>_<axis>``), estimate, accelerometer."""
@@ -111,13 +142,15 @@ class SensorLayout:
             if on:
                 names += [f"gyro_{tag}_x{k}_{ax}" for ax in _AXES for k in range(1, N_BIQUAD_STATES + 1)]
         if self.estimator == "complementary":
-            names += ["phi_est", "theta_est", "psi_est", "acc_fx", "acc_fy", "acc_fz"]
+            names += [*ESTIMATE_LABELS, *ACCEL_STATE_LABELS]
         return names
 
     def state_units(self) -> list[str]:
         """Units of :meth:`state_labels`."""
         n_f = N_BIQUAD_STATES * 3 * (int(self.notch) + int(self.lowpass))
-        extra = ["rad"] * 3 + ["m/s^2"] * 3 if self.estimator == "complementary" else []
+        extra = ["rad"] * 3 + ["-"] * 4 + ["m/s^2"] * len(ACCEL_STATE_LABELS)
+        if self.estimator != "complementary":
+            extra = []
         return ["rad/s"] * n_f + extra
 
     @property
@@ -129,13 +162,19 @@ class SensorLayout:
     def tag(self) -> str:
         """A short name for file names: ``n`` (notch), ``lp`` (low-pass), ``cf`` (complementary)."""
         parts = ("n" if self.notch else "") + ("lp" if self.lowpass else "")
-        return parts + ("cf" if self.estimator == "complementary" else "") or "raw"
+        parts = parts + ("cf" if self.estimator == "complementary" else "") or "raw"
+        return parts + (f"g{self.gyro_rate_multiple}" if self.gyro_rate_multiple > 1 else "")
 
 
 def _as_flag(name: str, value: Any) -> bool:
     if not isinstance(value, (bool, np.bool_)):
         raise ParameterError(f"{name} must be true or false, got {value!r}")
     return bool(value)
+
+
+#: The complementary filter's default time constant [s]: stable with the paper's attitude-only PID at
+#: hover (which needs ``tau_cf`` above about 0.9 s, see :class:`SensorChain`), with a margin.
+DEFAULT_TAU_CF = 2.0
 
 
 @dataclass(frozen=True)
@@ -145,7 +184,8 @@ class SensorChain:
     Parameters
     ----------
     gyro_rate_multiple : int
-        Gyro samples per controller period (the loop supports 1 for now).
+        Gyro samples per controller period, taken on the plant's RK4 substeps (the loop's
+        ``n_substeps`` a multiple of it); above 1 only without sensor errors for now.
     gyro_noise : float
         Gyro white-noise density [rad/s/sqrt(Hz)].
     gyro_bias : 3 floats
@@ -165,15 +205,19 @@ class SensorChain:
     estimator : str
         ``"ideal"`` (the true angles, default) or ``"complementary"``.
     tau_cf : float
-        Time constant of the complementary filter [s].
+        Time constant of the complementary filter [s]. With the paper's attitude-only PID at hover
+        it must exceed about 0.9 s (the default :data:`DEFAULT_TAU_CF` is 2 s): the accelerometer
+        reads the drag of a drift, not the tilt, and
+        a shorter ``tau_cf`` follows that reading into a slowly growing drift oscillation (physics:
+        the "sensors" chapter of the docs, and ``tests/loop/test_sensor_loop.py``).
 
     Examples
     --------
     >>> SensorChain().layout() is None                 # the paper's idealised loop
     True
     >>> chain = SensorChain(gyro_cutoff=30.0, gyro_noise=0.003)
-    >>> chain.layout(), round(float(chain.noise_std(0.001)[0]), 6)
-    (SensorLayout(notch=False, lowpass=True, estimator='ideal'), 0.094868)
+    >>> chain.layout().tag, round(float(chain.noise_std(0.001)[0]), 6)
+    ('lp', 0.094868)
     """
 
     gyro_rate_multiple: int = field(default=1, metadata=_meta("-", "gyro samples per controller period"))
@@ -188,7 +232,7 @@ class SensorChain:
     )
     heading_noise: float = field(default=0.0, metadata=_meta("rad/sqrt(Hz)", "heading noise density"))
     estimator: str = field(default="ideal", metadata=_meta("", "attitude estimator"))
-    tau_cf: float = field(default=0.5, metadata=_meta("s", "complementary-filter time constant"))
+    tau_cf: float = field(default=DEFAULT_TAU_CF, metadata=_meta("s", "complementary-filter time constant"))
 
     def __post_init__(self) -> None:
         set_ = lambda n, v: object.__setattr__(self, n, v)  # noqa: E731
@@ -242,12 +286,12 @@ class SensorChain:
 
     def layout(self) -> SensorLayout | None:
         """The code structure of the chain; None for the idealised loop (no filter, no error, ideal estimate)."""
-        lay = SensorLayout(
+        base = SensorLayout(
             notch=self.gyro_notch is not None, lowpass=self.gyro_cutoff is not None, estimator=self.estimator
         )
-        if lay == SensorLayout() and not self.noisy:
-            return None
-        return lay
+        if base == SensorLayout() and not self.noisy:
+            return None  # unfiltered and exact: the controller reads the true state, at any gyro rate
+        return dataclasses.replace(base, gyro_rate_multiple=self.gyro_rate_multiple)
 
     def check_rate(self, period: float) -> float:
         """The gyro's sample rate [Hz] at a controller ``period`` [s], with the filters checked against it.
@@ -255,27 +299,57 @@ class SensorChain:
         Raises
         ------
         ParameterError
-            If a filter frequency is not below the Nyquist frequency, or ``gyro_rate_multiple``
-            is not 1 (the only multiple the closed loop supports yet).
+            If a filter frequency is not below the gyro's Nyquist frequency, or ``gyro_rate_multiple``
+            is above 1 on a chain with sensor errors (the errors are one sample per period for now).
         """
         period = as_positive("period", period, "s")
-        if self.gyro_rate_multiple != 1:
+        if self.gyro_rate_multiple != 1 and self.noisy:
             raise ParameterError(
-                f"gyro_rate_multiple must be 1 in the closed loop for now, got {self.gyro_rate_multiple}"
+                f"gyro_rate_multiple {self.gyro_rate_multiple} needs a chain without sensor errors for now "
+                "(noise, bias and bias walk are drawn once per controller period): use gyro_rate_multiple 1 "
+                "or noise_free()"
             )
         fs = self.gyro_rate_multiple / period
         for name, f in (("gyro_cutoff", self.gyro_cutoff), ("gyro_notch f0", (self.gyro_notch or (None,))[0])):
             if f is not None and f >= fs / 2:
                 raise ParameterError(
                     f"{name} must be below the gyro's Nyquist frequency {fs / 2:g} Hz "
-                    f"(controller period {period:g} s), got {f!r} Hz"
+                    f"(controller period {period:g} s, {self.gyro_rate_multiple} samples per period), got {f!r} Hz"
                 )
         return fs
 
-    def vector(self) -> np.ndarray:
-        """The runtime vector ``s``, order :data:`SENSOR_VECTOR_LABELS` (unused entries: 1)."""
-        f0, q = self.gyro_notch or (1.0, 1.0)
-        return np.array([self.gyro_cutoff or 1.0, f0, q, self.tau_cf])
+    def vector(self, period: float, *, gyro_cutoff: Any = None) -> Any:
+        """The runtime vector ``s`` at a controller ``period`` [s], order :data:`SENSOR_VECTOR_LABELS`.
+
+        The filters' coefficients at the gyro's rate ``gyro_rate_multiple / period`` and the
+        complementary gain ``T / (tau_cf + T)`` (``T`` the period), computed once per flight (an
+        absent filter's entries are those of the identity, ``b0 = 1``, the rest 0).
+        ``gyro_cutoff`` (a CasADi symbol, e.g. the tuner's) replaces the chain's cutoff: the
+        result is then a CasADi column whose low-pass entries are expressions of it.
+
+        Examples
+        --------
+        >>> s = SensorChain(gyro_cutoff=30.0).vector(0.001)
+        >>> [round(float(v), 6) for v in s[:3]], s[3:6].tolist()
+        ([0.00782, -1.734726, 0.766007], [1.0, 0.0, 0.0])
+        """
+        fs = self.check_rate(period)
+        period = float(period)
+        lp: tuple[Any, ...] = (1.0, 0.0, 0.0)
+        cutoff = self.gyro_cutoff if gyro_cutoff is None else gyro_cutoff
+        if gyro_cutoff is not None and not isinstance(gyro_cutoff, (ca.SX, ca.MX)):
+            cutoff = as_positive("gyro_cutoff", gyro_cutoff, "Hz")
+        if cutoff is not None:
+            b0, _, _, a1, a2 = lowpass2_coefficients(cutoff, fs)
+            lp = (b0, a1, a2)
+        nt: tuple[Any, ...] = (1.0, 0.0, 0.0)
+        if self.gyro_notch is not None:
+            b0, b1, _, _, a2 = notch_coefficients(self.gyro_notch[0], self.gyro_notch[1], fs)
+            nt = (b0, b1, a2)
+        values = [*lp, *nt, period / (self.tau_cf + period)]
+        if any(isinstance(v, (ca.SX, ca.MX)) for v in values):
+            return ca.vertcat(*values)
+        return np.array([float(v) for v in values])
 
     def noise_std(self, period: float) -> np.ndarray:
         """Discrete standard deviation of each white-noise error of :data:`NOISE_LABELS` at the
@@ -303,21 +377,34 @@ class SensorChain:
 
     def initial_state(self, layout: SensorLayout | None, x0: Any, f0: Any, period: float) -> np.ndarray:
         """Sensor states at the start: filters at rest at the true rates of ``x0``, the estimate at the
-        true angles, the accelerometer's sample ``f0`` (specific force [m/s^2], body; 3)."""
+        true angles, the accelerometer's sample ``f0``.
+
+        ``f0`` is the specific force [m/s^2] in the body frame (3), kept as
+        :data:`ACCEL_STATE_LABELS` with ``acc_thrust = f0[2]`` and ``acc_e = R(x0) (f0[0], f0[1], 0)``
+        (the first sample reads ``f0`` back; at rest it is the loop's fixed point), or the four
+        values of :data:`ACCEL_STATE_LABELS` themselves (:func:`symquad.loop.step.accelerometer_state`).
+        """
         if layout is None:
             return np.zeros(0)
         x0 = np.asarray(x0, dtype=float).ravel()
-        fs = self.check_rate(period)
-        s = self.vector()
+        s = self.vector(period)
         parts = []
         if layout.notch:
-            co = notch_coefficients(s[1], s[2], fs)
+            co = (s[3], s[4], s[3], s[4], s[5])
             parts += [biquad_rest(x0[9 + i], co) for i in range(3)]
         if layout.lowpass:
-            co = lowpass2_coefficients(s[0], fs)
+            co = (s[0], 2 * s[0], s[0], s[1], s[2])
             parts += [biquad_rest(x0[9 + i], co) for i in range(3)]
         if layout.estimator == "complementary":
-            parts += [x0[6:9], as_vector("f0", f0, 3, "m/s^2")]
+            f0 = np.asarray(f0, dtype=float).ravel()
+            if f0.size == len(ACCEL_STATE_LABELS):
+                acc = as_vector("f0", f0, len(ACCEL_STATE_LABELS), "m/s^2")
+            else:
+                f0 = as_vector("f0", f0, 3, "m/s^2")
+                R = np.array(ca.evalf(rotation_matrix(x0[6], x0[7], x0[8])))
+                acc = np.concatenate([[f0[2]], R @ np.array([f0[0], f0[1], 0.0])])
+            trig = [math.sin(x0[6]), math.cos(x0[6]), math.sin(x0[7]), math.cos(x0[7])]
+            parts += [x0[6:9], np.array(trig), acc]
         return np.concatenate(parts) if parts else np.zeros(0)
 
     def to_dict(self) -> dict:
@@ -379,7 +466,9 @@ def specific_force(x: Any, xdot: Any, gravity: Any) -> Any:
     return ca.mtimes(R.T, xdot[3:6] - ca.vertcat(0, 0, -gravity))
 
 
-def complementary_update(ang: Any, gyro: Any, f_body: Any, heading: Any, tau: Any, period: Any) -> Any:
+def complementary_update(
+    ang: Any, gyro: Any, f_body: Any, heading: Any, tau: Any, period: Any, *, gain: Any = None, trig: Any = None
+) -> Any:
     """One sample of the complementary filter: the next estimated ``(phi, theta, psi)`` [rad].
 
     The estimate is propagated by the gyro's Euler rates, ``pred = ang + T W^-1(phi, theta) gyro``,
@@ -388,6 +477,10 @@ def complementary_update(ang: Any, gyro: Any, f_body: Any, heading: Any, tau: An
     the specific force, ``phi = atan2(fy, fz)``, ``theta = atan2(-fx, sqrt(fy^2 + fz^2))``, yaw from
     the heading sensor. A constant gyro bias ``b`` leaves the steady-state error ``tau b``; the
     measurement passes through the first-order low-pass with pole ``alpha`` (``1 / (tau s + 1)``).
+    ``gain`` (``1 - alpha``, the loop's precomputed ``cf_gain``) replaces ``tau``; ``trig``
+    (``sin phi, cos phi, sin theta, cos theta`` of ``ang``, kept by the loop) saves computing them.
+    The yaw difference is wrapped into ``[-pi, pi)`` by ``d - 2 pi floor(d / (2 pi) + 1/2)`` (no
+    trigonometry).
 
     Examples
     --------
@@ -396,15 +489,49 @@ def complementary_update(ang: Any, gyro: Any, f_body: Any, heading: Any, tau: An
     >>> [round(float(v), 6) for v in ca.vertsplit(a)]
     [0.0, 0.0, 0.00198]
     """
-    rates = ca.mtimes(euler_rate_matrix_inv(ang[0], ang[1]), gyro)
+    if trig is None:
+        rates = ca.mtimes(euler_rate_matrix_inv(ang[0], ang[1]), gyro)
+    else:  # W^-1 of eq. (23) from the kept sines and cosines
+        sf, cf, st, ct = trig[0], trig[1], trig[2], trig[3]
+        turn = sf * gyro[1] + cf * gyro[2]
+        rates = ca.vertcat(gyro[0] + turn * (st / ct), cf * gyro[1] - sf * gyro[2], turn / ct)
     pred = ang + period * rates
     fx, fy, fz = f_body[0], f_body[1], f_body[2]
     meas_phi = ca.atan2(fy, fz)
     meas_theta = ca.atan2(-fx, ca.sqrt(fy**2 + fz**2))
     dpsi = heading - pred[2]
-    innov = ca.vertcat(meas_phi - pred[0], meas_theta - pred[1], ca.atan2(ca.sin(dpsi), ca.cos(dpsi)))
-    gain = period / (tau + period)
+    dpsi = dpsi - _TWO_PI * ca.floor(dpsi * (1 / _TWO_PI) + 0.5)
+    innov = ca.vertcat(meas_phi - pred[0], meas_theta - pred[1], dpsi)
+    if gain is None:
+        gain = period / (tau + period)
     return pred + gain * innov
+
+
+def filter_states(layout: SensorLayout) -> int:
+    """How many of the sensor states are the gyro filters' (the first ones of :meth:`SensorLayout.state_labels`)."""
+    return N_BIQUAD_STATES * 3 * (int(layout.notch) + int(layout.lowpass))
+
+
+def gyro_filters(xf: Any, gyro: Any, s: Any, layout: SensorLayout) -> tuple[Any, Any]:
+    """One gyro sample through the notch and the low-pass of ``layout``: ``(rates, xf_next)``.
+
+    ``xf`` the filter states (:func:`filter_states` of them), ``gyro`` the sample (3), ``s`` the
+    runtime vector (:data:`SENSOR_VECTOR_LABELS`). Expressions (CasADi).
+    """
+    k = 0
+    nxt = []
+    sig = [gyro[i] for i in range(3)]
+    for on, co in (
+        (layout.notch, (s[3], s[4], s[3], s[4], s[5])),
+        (layout.lowpass, (s[0], 2 * s[0], s[0], s[1], s[2])),
+    ):
+        if not on:
+            continue
+        for i in range(3):
+            sig[i], st = biquad_step(xf[k : k + N_BIQUAD_STATES], sig[i], co)
+            nxt.append(st)
+            k += N_BIQUAD_STATES
+    return ca.vertcat(*sig), (ca.vertcat(*nxt) if nxt else ca.SX(0, 1))
 
 
 def measure(x: Any, xs: Any, n: Any, s: Any, period: Any, layout: SensorLayout) -> dict[str, Any]:
@@ -419,7 +546,7 @@ def measure(x: Any, xs: Any, n: Any, s: Any, period: Any, layout: SensorLayout) 
     n : (N_NOISE,)
         The sensor errors of this sample (:data:`NOISE_LABELS`).
     s : (N_S,)
-        The runtime sensor vector (:data:`SENSOR_VECTOR_LABELS`).
+        The runtime sensor vector (:data:`SENSOR_VECTOR_LABELS`, :meth:`SensorChain.vector`).
     period : scalar
         The controller period [s] (the gyro's sample time).
     layout : SensorLayout
@@ -430,29 +557,22 @@ def measure(x: Any, xs: Any, n: Any, s: Any, period: Any, layout: SensorLayout) 
         ``gyro`` (the raw gyro sample, 3), ``rates`` (the filtered body rates, 3), ``angles`` (the
         estimate, or the true angles, 3), ``x_meas`` (``x`` with the angles and rates replaced:
         what the control law reads) and ``xs_filters`` (the filters' and estimate's next states; the
-        accelerometer's sample is taken by the loop at the end of the period).
+        accelerometer's sample, :data:`ACCEL_STATE_LABELS`, is taken by the loop at the end of the period).
     """
     gyro = x[9:12] + n[0:3]
-    fs = 1 / period
-    k = 0
-    nxt = []
-    sig = [gyro[i] for i in range(3)]
-    for on, coeffs in (
-        (layout.notch, lambda: notch_coefficients(s[1], s[2], fs)),
-        (layout.lowpass, lambda: lowpass2_coefficients(s[0], fs)),
-    ):
-        if not on:
-            continue
-        co = coeffs()
-        for i in range(3):
-            sig[i], st = biquad_step(xs[k : k + N_BIQUAD_STATES], sig[i], co)
-            nxt.append(st)
-            k += N_BIQUAD_STATES
-    rates = ca.vertcat(*sig)
+    k = filter_states(layout)
+    rates, filters_next = gyro_filters(xs[:k], gyro, s, layout)
+    nxt = [filters_next] if k else []
     if layout.estimator == "complementary":
-        f_meas = xs[k + 3 : k + 6] + n[3:6]
-        angles = complementary_update(xs[k : k + 3], gyro, f_meas, x[8] + n[6], s[3], period)
-        nxt.append(angles)
+        n_est = len(ESTIMATE_LABELS)
+        acc = xs[k + n_est : k + n_est + len(ACCEL_STATE_LABELS)]
+        R = rotation_matrix(x[6], x[7], x[8])  # the plant's own, at the sample: shared with its RK4
+        f_body = ca.mtimes(R.T, acc[1:4]) + ca.vertcat(0, 0, acc[0])
+        angles = complementary_update(
+            xs[k : k + 3], gyro, f_body + n[3:6], x[8] + n[6], None, period, gain=s[6], trig=xs[k + 3 : k + 7]
+        )
+        # the estimate's sines and cosines, for the next period (the law takes these cosines now)
+        nxt += [angles, ca.vertcat(ca.sin(angles[0]), ca.cos(angles[0]), ca.sin(angles[1]), ca.cos(angles[1]))]
     else:
         angles = x[6:9]
     x_meas = ca.vertcat(x[0:6], angles, rates)

@@ -14,6 +14,8 @@ compare
     The paper's PID, a tuned PID and LQR side by side.
 noise_tuning
     Rotor-noise RMS through the Lyapunov solve as a CasADi function of gains and gyro cutoff; a bounded tuner.
+cascade_tuning
+    The cascade's outer loops (position, velocity) tuned on its exact linearisation under margins at their break points.
 """
 
 from .._lazy import attach
@@ -29,5 +31,6 @@ __getattr__, __dir__, __all__ = attach(
         **dict.fromkeys(("tune", "TuningResult", "load_tuned"), "tuning"),
         **dict.fromkeys(("DesignComparison", "compare_designs"), "compare"),
         **dict.fromkeys(("NoiseRms", "noise_rms", "NoiseTuning", "tune_noise_bounded"), "noise_tuning"),
+        **dict.fromkeys(("tune_cascade", "CascadeTuning", "CascadeBounds", "cascade_cost"), "cascade_tuning"),
     },
 )

@@ -3,8 +3,8 @@
 The sensor noise's RMS at the rotors (:func:`symquad.analysis.noise.noise_analysis`) is the
 stationary solution of the discrete Lyapunov equation of the exact linear sampled loop with the
 chain (:func:`symquad.loop.step.closed_loop_linear`). Here the same loop is built with the PID
-gains ``(Kd, Kp, Ki)`` and the gyro low-pass cutoff as symbols (the cutoff is an entry of the
-controller vector's runtime sensor part ``s``), and the Lyapunov equation is written as a linear
+gains ``(Kd, Kp, Ki)`` and the gyro low-pass cutoff as symbols (the runtime sensor part ``s`` of the
+controller vector is built from the symbolic cutoff), and the Lyapunov equation is written as a linear
 solve in CasADi,
 
 ``vec(P) = (I - A kron A)^-1 vec(B_n W B_n^T)``,   ``cov(w) = C_w P C_w^T + D_w W D_w^T``,
@@ -32,7 +32,7 @@ import numpy as np
 from .._checks import as_positive, as_vector
 from ..analysis.margins import structural_core
 from ..control.pid import CONTROL_LAYOUT, PIDController
-from ..control.sensors import N_NOISE, SENSOR_VECTOR_LABELS, SensorChain
+from ..control.sensors import N_NOISE, SensorChain
 from ..errors import ParameterError
 from ..loop.kernels import kernel_key, prepare
 from ..loop.step import DISTURBANCE_LABELS, closed_loop_linear
@@ -44,7 +44,6 @@ __all__ = ["NoiseRms", "noise_rms", "NoiseTuning", "tune_noise_bounded", "TUNED"
 #: What :class:`NoiseRms` takes as symbols: the attitude PID gains and the gyro cutoff [Hz].
 TUNED: tuple[str, ...] = ("Kd", "Kp", "Ki", "gyro_cutoff")
 _GAINS = CONTROL_LAYOUT.slice("gains")
-_CUTOFF = SENSOR_VECTOR_LABELS.index("gyro_cutoff")
 _TORQUES = slice(3, 6)
 
 
@@ -141,9 +140,9 @@ def noise_rms(
     fns, _ = prepare(kernel_key("rollout", controller.antiwindup, n_substeps, 1, backend="casadi", sensors=lay))
     step = fns["cl_step"]  # the loop's one cl_step, from the one cache of prepared code
     theta = ca.SX.sym("theta", len(TUNED))
-    c = ca.SX(np.concatenate([controller.vector(), sensors.vector()]))
+    # the sensor vector's low-pass coefficients built from the symbolic cutoff (exact derivatives)
+    c = ca.vertcat(ca.SX(controller.vector()), sensors.vector(controller.period, gyro_cutoff=theta[3]))
     c[_GAINS.start : _GAINS.stop] = theta[0:3]
-    c[len(controller.vector()) + _CUTOFF] = theta[3]
     xa, d, nv = ca.SX.sym("xa", step.size1_in(0)), ca.SX.sym("d", len(DISTURBANCE_LABELS)), ca.SX.sym("n", N_NOISE)
     r = controller.setpoints([0.0], z0=float(op.x[2]))[0]
     nxt, w, _ = step(xa, r, d, model.p0, c, nv)

@@ -39,7 +39,7 @@ import casadi as ca
 import numpy as np
 
 from .._checks import as_bool, as_choice, as_float, as_int, as_positive
-from .._io import atomic_write
+from .._io import atomic_write, jsonable
 from .._limits import MAX_GAIN, MAX_SCENARIOS, MAX_STEPS, check_count, check_steps
 from .._progress import status
 from .._userfile import read_json
@@ -522,19 +522,7 @@ class TuningResult:
 
     def save_json(self, path) -> Path:
         """Write :meth:`to_dict` as JSON (atomically)."""
-        return atomic_write(path, json.dumps(_jsonable(self.to_dict()), indent=2) + "\n")
-
-
-def _jsonable(v):
-    if isinstance(v, dict):
-        return {k: _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, (float, np.floating)):
-        return float(v) if math.isfinite(v) else None
-    if isinstance(v, np.integer):
-        return int(v)
-    return v
+        return atomic_write(path, json.dumps(jsonable(self.to_dict()), indent=2) + "\n")
 
 
 def load_tuned(path) -> tuple[Any, bool]:

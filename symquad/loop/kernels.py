@@ -71,6 +71,8 @@ KERNEL_KINDS: tuple[str, ...] = ("rollout", "batch", "tuning")
 #: Most prepared kernels kept per process (least recently used dropped first).
 MAXSIZE = 64
 _NO_COMPILER = "<none>"
+#: The short name of each controller kind in a tuning library's name.
+_KIND_TAGS = {"pid": "pid", "state-feedback": "sf", "cascade": "cascade"}
 
 
 @dataclass(frozen=True)
@@ -264,18 +266,23 @@ def library_name(key: KernelKey) -> str:
 
     ``closed_loop_[sf_]<antiwindup>[_<layout tag>][_sen<sensor tag>]_s<substeps>_n<chunk>`` for a rollout,
     ``batch_[sf_]<antiwindup>[_<layout tag>][_sen<sensor tag>[_noise]]_s<substeps>`` for a batch driver and
-    ``tune_<pid|sf>_<antiwindup>_g<gains>_n<chunk>`` for a tuning cost; the library file adds
-    the hash of the source, the compiler and the flags.
+    ``tune_<pid|sf|cascade>_<antiwindup>_g<gains>_n<chunk>`` for a tuning cost (the cascade's rollout and
+    batch: ``cascade`` in place of ``[sf_]<antiwindup>``); the library file adds the hash of the source,
+    the compiler and the flags.
 
     Examples
     --------
     >>> library_name(kernel_key("batch", "back-calculation", 2, backend="casadi"))
     'batch_back_calculation_s2'
+    >>> library_name(kernel_key("rollout", "none", 1, 1000, kind="cascade", backend="casadi"))
+    'closed_loop_cascade_s1_n1000'
     """
     aw = key.antiwindup.replace("-", "_")
     if key.what == "tuning":
-        return f"tune_{'pid' if key.kind == 'pid' else 'sf'}_{aw}_g{key.seeds_shape[1]}_n{key.chunk}"
-    tag = ("sf_" if key.kind != "pid" else "") + aw + ("" if key.layout is None else f"_{key.layout.tag}")
+        return f"tune_{_KIND_TAGS[key.kind]}_{aw}_g{key.seeds_shape[1]}_n{key.chunk}"
+    # the cascade's anti-windup is its own (limited integrators): its tag is the kind alone
+    law = "cascade" if key.kind == "cascade" else ("" if key.kind == "pid" else "sf_") + aw
+    tag = law + ("" if key.layout is None else f"_{key.layout.tag}")
     if key.sensors is not None:
         tag += f"_sen{key.sensors.tag}" + ("_noise" if key.noise else "")
     if key.what == "batch":
@@ -314,10 +321,13 @@ def _build(key: KernelKey, build: Callable | None, in_process: bool) -> Any:
     if key.what == "batch":
         monitor = build(step)
         noise_input = step.index_in("n") if key.noise else None
+        table_input = step.index_in("r") if key.kind == "cascade" else None  # a mission's setpoints by period
         return (
-            batch_in_process(step, monitor, noise_input)
+            batch_in_process(step, monitor, noise_input, table_input)
             if in_process
-            else compile_batch(step, monitor, name=key.library, noise_input=noise_input, **compile_kw)
+            else compile_batch(
+                step, monitor, name=key.library, noise_input=noise_input, table_input=table_input, **compile_kw
+            )
         )
     source = list(build(step, key, in_process))
     return {fn.name(): fn for fn in source} if in_process else compile_functions(source, name=key.library, **compile_kw)

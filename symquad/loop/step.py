@@ -37,7 +37,14 @@ import numpy as np
 from .._checks import as_choice, as_int
 from ..codegen.driver_loop import loop_function
 from ..codegen.substep_loop import sampled_step
-from ..control.cascade import CASCADE_SETPOINT_LAYOUT, CASCADE_STATE_LAYOUT, CASCADE_VECTOR_LAYOUT, cascade_law
+from ..control.cascade import (
+    CASCADE_BREAK_POINTS,
+    CASCADE_SETPOINT_LAYOUT,
+    CASCADE_STATE_LAYOUT,
+    CASCADE_VECTOR_LAYOUT,
+    CascadeController,
+    cascade_law,
+)
 from ..control.pid import (
     CONTROL_LAYOUT,
     CONTROLLER_STATE_LABELS,
@@ -56,8 +63,9 @@ from ..control.sensors import (
     NOISE_UNITS,
     SensorChain,
     SensorLayout,
+    filter_states,
+    gyro_filters,
     measure,
-    specific_force,
 )
 from ..control.state_feedback import N_SF, StateFeedbackController, state_feedback_law
 from ..errors import ParameterError
@@ -87,6 +95,7 @@ __all__ = [
     "controller_kind",
     "sensor_layout",
     "sensor_rest_state",
+    "accelerometer_state",
     "closed_loop_linear",
 ]
 
@@ -121,13 +130,17 @@ def _kind_sizes(kind: str) -> tuple[int, int, int, int]:
 
 def controller_kind(controller) -> str:
     """``"pid"`` for a :class:`~symquad.control.pid.PIDController`, ``"state-feedback"`` for a
-    :class:`~symquad.control.state_feedback.StateFeedbackController`; ParameterError for anything else."""
+    :class:`~symquad.control.state_feedback.StateFeedbackController`, ``"cascade"`` for a
+    :class:`~symquad.control.cascade.CascadeController`; ParameterError for anything else."""
     if isinstance(controller, PIDController):
         return "pid"
     if isinstance(controller, StateFeedbackController):
         return "state-feedback"
+    if isinstance(controller, CascadeController):
+        return "cascade"
     raise ParameterError(
-        f"controller must be a PIDController or a StateFeedbackController, got {type(controller).__name__}"
+        "controller must be a PIDController, a StateFeedbackController or a CascadeController, "
+        f"got {type(controller).__name__}"
     )
 
 
@@ -163,12 +176,13 @@ def _command(x, xi, r, c, a, antiwindup: str, kind: str, perturb: dict) -> dict[
     commands (``a`` None: none), the perturbations at :data:`~symquad.loop.actuator.BREAK_POINTS`
     and the rotor-speed command held over the period."""
     if kind == "cascade":
-        law = cascade_law(x, xi, r, c)
+        law = cascade_law(x, xi, r, c, perturb={k: v for k, v in perturb.items() if k in CASCADE_BREAK_POINTS})
         law["xi_next"] = law["z_next"]
     else:
         law = (control_law if kind == "pid" else state_feedback_law)(x, xi, r, c, antiwindup)
     v = law["v_cmd"]
     taps = {name: v[1 + i] for i, name in enumerate(BREAK_POINTS[:3])}
+    taps.update(law.get("taps", {}))
     if a is None and not any(name in perturb for name in BREAK_POINTS[:3]):
         v_used, w_c = v, law["w"]  # the law's own command: the plain closed loop
     else:
@@ -247,7 +261,9 @@ def period_map(
         Signal name (:data:`~symquad.loop.actuator.BREAK_POINTS`) -> an expression added to the
         command at that signal on its way to the plant (a torque perturbation passes through the
         mixer into the rotor commands). Its Jacobians give the loops broken at any of these
-        signals (:func:`symquad.analysis.loop_breaking.broken_loop`).
+        signals (:func:`symquad.analysis.loop_breaking.broken_loop`). The cascade adds the signals
+        between its levels, :data:`~symquad.control.cascade.CASCADE_BREAK_POINTS` (``taps`` then
+        holds them too).
     continuous : bool
         Return the time derivative of ``[x, xi, motor speeds]`` of the loop with the sampling
         removed (the controller acting continuously, ``xi' = (xi_next - xi) / period``) instead
@@ -281,6 +297,12 @@ def period_map(
     """
     perturb = dict(perturb or {})
     kind = as_choice("kind", kind, CONTROLLER_KINDS)
+    points = BREAK_POINTS + (CASCADE_BREAK_POINTS if kind == "cascade" else ())
+    unknown = sorted(set(perturb) - set(points))
+    if unknown:
+        raise ParameterError(
+            f"perturb: unknown break point {unknown[0]!r} for a {kind} controller; allowed: {', '.join(points)}"
+        )
     n_substeps = as_int("n_substeps", n_substeps, minimum=1)
     if (a is None) != (layout is None):
         raise ParameterError("period_map needs the actuator vector a and its layout together (or neither)")
@@ -295,6 +317,11 @@ def period_map(
         raise ParameterError("period_map needs the sensor layout, its vector s and the errors n together (or none)")
     if continuous and sensors is not None:
         raise ParameterError("the sensor chain is sampled: the continuous loop has no filters (use sampled=True)")
+    if sensors is not None and n_substeps % sensors.gyro_rate_multiple:
+        raise ParameterError(
+            f"n_substeps must be a multiple of gyro_rate_multiple {sensors.gyro_rate_multiple} (the gyro samples "
+            f"on the RK4 substeps), got {n_substeps}"
+        )
     n_xi, _, _, i_period = _kind_sizes(kind)
     x, xi = xa[:N_STATES], xa[N_STATES : N_STATES + n_xi]
     k = N_STATES + n_xi
@@ -328,21 +355,30 @@ def period_map(
         rest = a[3] - q_periods * n_substeps
         newer, stages = _delay_line(w, stages, q_periods)
     u = w
+    gyro_lay = sensors if sensors is not None and sensors.gyro_rate_multiple > 1 else None
+    xf, inside = None, set()
+    if gyro_lay is not None and meas is not None:  # the filters' states after the period's first sample
+        xf = meas["xs_filters"][: filter_states(gyro_lay)]
+        m_gyro = gyro_lay.gyro_rate_multiple  # the other samples: after these substeps
+        inside = {i * n_substeps // m_gyro for i in range(1, m_gyro)}
     for j in range(n_substeps):
         u = w if not slot else ca.if_else(j < rest, slot[-1], newer)
         z = rk4(lambda zz, u=u: _rhs(zz, u, p, d, tau_m), z, h)
+        if gyro_lay is not None and xf is not None and j + 1 in inside:  # the true rates through the filters
+            xf = gyro_filters(xf, z[9:12], s, gyro_lay)[1]
     parts = [z[:N_STATES], cmd["xi_next"]]
     if wm is not None:
         parts.append(z[N_STATES:])
     if slot:
         parts += [v for stage in stages for v in stage] + [newer]
     if sensors is not None and meas is not None:
-        parts.append(meas["xs_filters"])
+        if xf is not None:
+            parts += [xf, meas["xs_filters"][filter_states(sensors) :]]  # the newest filter states
+        else:
+            parts.append(meas["xs_filters"])
         if sensors.estimator == "complementary":  # the accelerometer's sample at the end of the period
-            x_end = z[:N_STATES]
             spinning = u if wm is None else z[N_STATES:]
-            acc = plant_rhs(x_end, spinning, p, d)
-            parts.append(specific_force(x_end, acc, unpack_params(p)["gravity"]))
+            parts.append(accelerometer_state(z[:N_STATES], spinning, p, d))
     out["xa_next"] = ca.vertcat(*parts)
     return out
 
@@ -548,13 +584,48 @@ def sensor_layout(sensors: SensorChain | None) -> SensorLayout | None:
     return sensors.layout()
 
 
+def accelerometer_state(x, u, p, d):
+    """The accelerometer's sample as the loop keeps it (:data:`~symquad.control.sensors.ACCEL_STATE_LABELS`):
+    the thrust's specific force ``T / m`` [m/s^2] along the body's z axis and the rest,
+    ``(F - kd v) / m`` [m/s^2] inertial (drag and the disturbance force ``d[0:3]``), so that
+    ``acc_thrust e3 + R^T acc_e`` is :func:`~symquad.control.sensors.specific_force` of
+    :func:`plant_rhs` without a rotation here.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> from symquad import build_model
+    >>> from symquad.control.sensors import specific_force
+    >>> m = build_model()
+    >>> x, u, d = ca.DM.zeros(12), ca.DM.ones(4) * 400.0, ca.DM([0, 0, 0, 0, 0, 0])
+    >>> a = accelerometer_state(x, u, m.p0, d)
+    >>> f = specific_force(x, plant_rhs(x, u, m.p0, d), m.params.gravity)
+    >>> bool(abs(float(a[0]) - float(f[2])) < 1e-12)
+    True
+    """
+    q = unpack_params(p)
+    thrust = dynamics(x, u, p)["thrust"]
+    return ca.vertcat(thrust / q["mass"], (d[0:3] - q["kd"] * x[3:6]) / q["mass"])
+
+
 def sensor_rest_state(model: QuadModel, op: OperatingPoint, sensors: SensorChain, period: float) -> np.ndarray:
     """The sensor states at an operating point: filters at rest at its body rates, the estimate at
-    its angles, the accelerometer's sample of its specific force (:meth:`SensorChain.initial_state`)."""
-    x = ca.DM(op.x)
-    acc = plant_rhs(x, ca.DM(op.u), model.p0, ca.DM.zeros(len(DISTURBANCE_LABELS)))
-    f0 = np.array(ca.evalf(specific_force(x, acc, model.params.gravity))).ravel()
-    return sensors.initial_state(sensors.layout(), op.x, f0, period)
+    its angles, the accelerometer's sample there (:func:`accelerometer_state`,
+    :meth:`SensorChain.initial_state`)."""
+    acc = accelerometer_state(ca.DM(op.x), ca.DM(op.u), model.p0, ca.DM.zeros(len(DISTURBANCE_LABELS)))
+    return sensors.initial_state(sensors.layout(), op.x, np.array(ca.evalf(acc)).ravel(), period)
+
+
+def _linearizable_kind(controller) -> str:
+    """The kind of a controller whose closed loop linearises about zero integrators (the PID's and the
+    state feedback's); the cascade's memory has a trim of its own: ParameterError pointing to it."""
+    kind = controller_kind(controller)
+    if kind == "cascade":
+        raise ParameterError(
+            "the cascade's closed loop is linearised by symquad.analysis.linearize_cascade (its memory holds "
+            "a trim: the held thrust, the previous samples), not by linearize_closed_loop"
+        )
+    return kind
 
 
 def closed_loop_linear(
@@ -589,7 +660,7 @@ def closed_loop_linear(
         raise ParameterError(f"model must be a QuadModel, got {type(model).__name__}")
     if not isinstance(sensors, SensorChain):
         raise ParameterError(f"sensors must be a SensorChain, got {type(sensors).__name__}")
-    kind = controller_kind(controller)
+    kind = _linearizable_kind(controller)
     op = reference_hover(model) if op is None else op
     if not isinstance(op, OperatingPoint):
         raise ParameterError(f"op must be an OperatingPoint, got {type(op).__name__}")
@@ -600,7 +671,7 @@ def closed_loop_linear(
     d = ca.SX.sym("d", len(DISTURBANCE_LABELS))
     nv = ca.SX.sym("n", N_NOISE)
     r = controller.setpoints([0.0], z0=float(op.x[2]))[0]
-    c = np.concatenate([controller.vector(), sensors.vector()])
+    c = np.concatenate([controller.vector(), sensors.vector(controller.period)])
     nxt, w, v = step(xa, r, d, model.p0, c, nv)
     jac = ca.Function(
         "cl_linear",
@@ -637,7 +708,7 @@ def closed_loop_jacobians(
     """
     if not isinstance(model, QuadModel):
         raise ParameterError(f"model must be a QuadModel, got {type(model).__name__}")
-    kind = controller_kind(controller)
+    kind = _linearizable_kind(controller)
     op = reference_hover(model) if op is None else op
     if not isinstance(op, OperatingPoint):
         raise ParameterError(f"op must be an OperatingPoint, got {type(op).__name__}")

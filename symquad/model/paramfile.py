@@ -200,7 +200,7 @@ def load_params(path: str | os.PathLike) -> QuadParams:
 
 
 #: Tables a parameter file may hold for the layers above the model (their readers check them).
-EXTRA_TABLES: tuple[str, ...] = ("sensors",)
+EXTRA_TABLES: tuple[str, ...] = ("sensors", "cascade")
 
 
 def load_params_and_tables(
@@ -211,7 +211,8 @@ def load_params_and_tables(
     The tables named in ``tables`` are taken out of the file before the parameter set is read
     (which refuses any other unknown key, as :func:`load_params` does) and returned as plain
     dicts for their readers above the model layer (``[sensors]``:
-    :func:`symquad.control.sensors.sensor_chain_from_table`). A table absent from the file is
+    :func:`symquad.control.sensors.sensor_chain_from_table`; ``[cascade]``:
+    :func:`symquad.control.cascade.cascade_from_table`). A table absent from the file is
     absent from the dict.
 
     Raises

@@ -13,11 +13,14 @@ from typing import Any
 import numpy as np
 
 from .._progress import status
+from ..analysis.cascade_margins import CascadeMargins, analyze_cascade
 from ..analysis.flown import FlightMargins, flight_margins
 from ..analysis.hover import HoverAnalysis, analyze_hover, check_linearity
 from ..analysis.noise import NoiseAnalysis, noise_analysis
 from ..analysis.tradeoff import SensorTradeoff, sensor_tradeoff
+from ..control.cascade import CascadeController, cascade_controller
 from ..control.gains import paper_gains
+from ..control.missions import WaypointMission
 from ..control.pid import DEFAULT_PERIOD, pid_controller
 from ..errors import ParameterError
 from ..model import presets
@@ -28,7 +31,7 @@ from ..sim.runner import simulate
 from ..sim.scenarios import run_scenario
 from .plan import ReportPlan, default_plan
 
-__all__ = ["ReportData", "SensorSection", "collect_report", "collect_sensors"]
+__all__ = ["ReportData", "SensorSection", "CascadeSection", "collect_report", "collect_sensors", "collect_cascade"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,6 +86,61 @@ def collect_sensors(model, gains, plan: ReportPlan) -> SensorSection:
 
 
 @dataclass(frozen=True, eq=False)
+class CascadeSection:
+    """What the section "The whole flight controller" shows, computed by :func:`collect_cascade`.
+
+    Attributes
+    ----------
+    mission : WaypointMission
+        The plan's ``cascade_mission``.
+    controller : CascadeController
+        The cascade that flew it (its reference the mission's minimum-snap trajectory).
+    flight : SimResult
+        The flight from the hover at the first waypoint; ``flight.meta["tracking"]`` has the RMS and
+        largest position errors and when each waypoint was reached.
+    margins : CascadeMargins
+        The cascade's margins at hover at every break point
+        (:func:`symquad.analysis.cascade_margins.analyze_cascade`), with the nonlinear validation of
+        the plan's ``cascade_validate`` break points (``margins.validation``, None when none).
+    default : bool
+        Whether the gains are the preset's :func:`~symquad.control.cascade.default_cascade`.
+    """
+
+    mission: WaypointMission
+    controller: CascadeController
+    flight: SimResult
+    margins: CascadeMargins
+    default: bool
+
+    @property
+    def tracking(self) -> dict:
+        """The flight's tracking metrics (``flight.meta["tracking"]``)."""
+        return self.flight.meta["tracking"]
+
+
+def collect_cascade(model, plan: ReportPlan, *, backend: str = "auto", cache_dir=None) -> CascadeSection:
+    """The section "The whole flight controller" of the plan: its mission flown with its cascade (the
+    preset's default cascade at the plan's period unless the plan gives gains), and the cascade's
+    margins at hover at every break point, the gain margins at the plan's ``cascade_validate`` break
+    points found again on the nonlinear flight."""
+    hover = cascade_controller(model.params, plan.cascade_gains, period=plan.period)
+    mission = plan.cascade_mission
+    ctl = hover.replace(reference=mission.trajectory())
+    x0 = level_state()
+    x0[:3] = mission.waypoints[0].position
+    flight = simulate(model, ctl, x0, plan.cascade_duration, mission=mission, backend=backend, cache_dir=cache_dir)
+    validate = list(plan.cascade_validate) or False
+    margins = analyze_cascade(model, hover, validate=validate, backend=backend, cache_dir=cache_dir)
+    return CascadeSection(
+        mission=mission,
+        controller=ctl,
+        flight=flight,
+        margins=margins,
+        default=plan.cascade_gains is None,
+    )
+
+
+@dataclass(frozen=True, eq=False)
 class ReportData:
     """Everything the full report shows, computed by :func:`collect_report`.
 
@@ -117,6 +175,8 @@ class ReportData:
         margins, erosion with period, delay and motor lag, and the nonlinear validation.
     sensors : SensorSection or None
         The loop with sensors (:func:`collect_sensors`; None when the plan leaves it out).
+    cascade : CascadeSection or None
+        The whole flight controller (:func:`collect_cascade`; None when the plan leaves it out).
     designs : DesignComparison or None
         With tuned gains (``collect_report(gains=...)``): the paper's PID, the tuned PID and LQR
         side by side (:func:`symquad.design.compare.compare_designs`).
@@ -136,6 +196,7 @@ class ReportData:
     designs: Any = None
     plan: ReportPlan = field(default_factory=default_plan)
     sensors: SensorSection | None = None
+    cascade: CascadeSection | None = None
 
 
 def collect_report(
@@ -237,6 +298,10 @@ def collect_report(
     if plan.sensors:
         status("report: the loop with sensors (filtered margins, noise, trade-off)")
         sensors = collect_sensors(model, gains, plan)
+    cascade = None
+    if plan.cascade:
+        status("report: the whole flight controller (a waypoint mission, the cascade's margins)")
+        cascade = collect_cascade(model, plan, backend=backend, cache_dir=cache_dir)
     designs = None
     if tuned is not None:
         from ..design.compare import compare_designs  # design.py uses summarize from here
@@ -267,4 +332,5 @@ def collect_report(
         designs=designs,
         plan=plan,
         sensors=sensors,
+        cascade=cascade,
     )

@@ -13,7 +13,7 @@ from ..analysis.flown import FlightMargins
 from ..analysis.margins import LoopMargins
 from ..errors import ParameterError
 
-__all__ = ["render_margins", "margin_row", "margins_text"]
+__all__ = ["render_margins", "margin_row", "margins_text", "cascade_margins_text", "render_cascade_margins"]
 
 
 def _f(v: float | None, fmt: str = ".4g") -> str:
@@ -234,3 +234,103 @@ def margins_text(fm: FlightMargins) -> str:
                 f"({_f(v.delay_ratio, '.4f')})"
             )
     return "\n".join(out)
+
+
+def cascade_margins_text(cm) -> str:
+    """The plain-text form of ``symquad margins --controller cascade``: a table of every break point
+    (sampled loop: gain margins, phase margin, crossover, delay margin, disk margin, bandwidth of ``T``),
+    the bandwidths and separations per level and axis, the multiloop disk margins and (if run) the
+    nonlinear validation. ``cm`` is a :class:`~symquad.analysis.cascade_margins.CascadeMargins`."""
+    from ..analysis.cascade_margins import CascadeMargins
+
+    if not isinstance(cm, CascadeMargins):
+        raise ParameterError(f"cm must be a CascadeMargins, got {type(cm).__name__}")
+    op = cm.operating_point
+    where = "hover" if op.kind == "hover" else f"steady flight at {', '.join(f'{v:g}' for v in op.velocity)} m/s"
+    rate = "" if cm.outer_ratio == 1 else f", outer loops every {cm.outer_ratio} periods (lifted loops)"
+    out = [
+        f"cascade margins of {cm.params.name!r} at {where}: controller period {1e3 * cm.period:g} ms{rate}",
+        "",
+        f"  {'loop':<15}{'GM lower':>10}{'GM upper':>10}{'PM deg':>9}{'w_gc':>9}{'DM ms':>9}{'disk':>8}"
+        f"{'bw rad/s':>10}{'bw cont.':>10}",
+    ]
+    for pm in cm.loops:
+        m = pm.sampled
+        if not pm.loop or m is None:
+            out.append(f"  {pm.at:<15}  not a loop (no feedback passes this signal)")
+            continue
+        if not m.stable:
+            out.append(f"  {pm.at:<15}  unstable ({len(m.unstable_poles)} closed-loop poles outside the unit circle)")
+            continue
+        lo, hi = m.gain_margin
+        out.append(
+            f"  {pm.at:<15}{_f(lo if lo > 0 else None):>10}{_f(hi):>10}{m.phase_margin:>9.2f}"
+            f"{_list(m.w_gc, '.3f', 1):>9}{1e3 * m.delay_margin:>9.1f}{m.disk.alpha:>8.4f}"
+            f"{_f(pm.bandwidth['sampled'], '.4g'):>10}{_f(pm.bandwidth['continuous'], '.4g'):>10}"
+        )
+    out += ["", "  closed-loop bandwidths [rad/s] (-3 dB of T = L / (1 + L), sampled loops):"]
+    for level, row in cm.bandwidths.items():
+        out.append(f"    {level:<5}" + "  ".join(f"{axis} {_f(v, '.4g')}" for axis, v in row.items()))
+    out += ["", "  separations (ratio of bandwidths):"]
+    for name, row in cm.separations.items():
+        out.append(f"    {name:<9}" + "  ".join(f"{axis} {_f(v, '.3g')}" for axis, v in row.items()))
+    if cm.multiloop:
+        out += ["", "  multiloop disk margins (alpha, gain range, phase deg):"]
+        for ml in cm.multiloop:
+            for kind, d in (("continuous", ml.continuous), ("sampled", ml.sampled)):
+                out.append(
+                    f"    {','.join(ml.at):<28}{kind:<12}{d.alpha:.4f}  [{d.gain[0]:.3f}, {_f(d.gain[1], '.3f')}]"
+                    f"  {d.phase:.1f}"
+                )
+    if cm.validation:
+        out += ["", "  nonlinear validation of the gain margins (linear -> nonlinear):"]
+        for v in cm.validation:
+            out.append(
+                f"    {v.at:<15} lower {_f(v.lower[0] if v.lower[0] > 0 else None, '.4f')} -> {_f(v.lower[1], '.4f')}"
+                f"; upper {_f(v.upper[0], '.4f')} -> {_f(v.upper[1], '.4f')} ({v.runs} flights"
+                + ("" if v.factor_on == "deviation" else "; the factor scales the whole signal, its trim too")
+                + ")"
+            )
+    return "\n".join(out)
+
+
+def render_cascade_margins(cm) -> list[str]:
+    """Markdown lines of the cascade's margins table (a
+    :class:`~symquad.analysis.cascade_margins.CascadeMargins`): every break point's sampled loop with
+    its bandwidth, then the bandwidths and separations per level, and the validation if it was run."""
+    from ..analysis.cascade_margins import CascadeMargins
+
+    if not isinstance(cm, CascadeMargins):
+        raise ParameterError(f"cm must be a CascadeMargins, got {type(cm).__name__}")
+    lines = [
+        "| break point | GM lower | GM upper | PM [deg] | w_gc [rad/s] | delay margin [ms] | disk alpha | "
+        "bandwidth of T [rad/s] |",
+        "| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: |",
+    ]
+    for pm in cm.loops:
+        m = pm.sampled
+        if not pm.loop or m is None:
+            lines.append(f"| {pm.at} | not a loop | | | | | | |")
+        elif not m.stable:
+            lines.append(f"| {pm.at} | unstable | | | | | | |")
+        else:
+            lo, hi = m.gain_margin
+            lines.append(
+                f"| {pm.at} | {_f(lo if lo > 0 else None)} | {_f(hi)} | {m.phase_margin:.2f} | {_list(m.w_gc)} | "
+                f"{1e3 * m.delay_margin:.1f} | {m.disk.alpha:.4f} | {_f(pm.bandwidth['sampled'])} |"
+            )
+    lines += ["", "| loops | bandwidth ratio, by axis |", "| --- | --- |"]
+    for name, row in cm.separations.items():
+        lines.append(f"| {name} | " + ", ".join(f"{axis} {_f(v, '.3g')}" for axis, v in row.items()) + " |")
+    if cm.validation:
+        lines += [
+            "",
+            "| validated at | GM lower: linear | nonlinear | GM upper: linear | nonlinear | flights |",
+            "| --- | ---: | ---: | ---: | ---: | ---: |",
+        ]
+        for v in cm.validation:
+            lines.append(
+                f"| {v.at} | {_f(v.lower[0] if v.lower[0] > 0 else None)} | {_f(v.lower[1])} | {_f(v.upper[0])} | "
+                f"{_f(v.upper[1])} | {v.runs} |"
+            )
+    return lines

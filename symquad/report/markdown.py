@@ -1,7 +1,8 @@
 """The full report: renders a :class:`~symquad.report.collect.ReportData` as Markdown with figures.
 
 :func:`write_report` writes ``report.md``, its figures (PNG), the hover linear model
-(``hover_linear.json``) and the kick trajectory (``kick.csv``) into a folder. It formats and
+(``hover_linear.json``), the kick trajectory (``kick.csv``) and the cascade's mission flight
+(``mission.csv``, when the report has the section) into a folder. It formats and
 draws what :func:`symquad.report.collect.collect_report` computed; it computes nothing itself.
 """
 
@@ -20,6 +21,8 @@ from ..errors import ParameterError
 from ..linear.formats import linear_to_json
 from ..model.equations import INPUT_LABELS
 from ..model.params import param_fields
+from .cascade_figures import path_figure, tracking_error_figure
+from .cascade_markdown import cascade_section
 from .collect import ReportData
 from .design_markdown import design_section
 from .loop_figures import (
@@ -217,6 +220,11 @@ def render_markdown(data: ReportData, figures: dict[str, str]) -> str:
         number += 1
     if data.designs is not None:
         lines += design_section(data.designs, figures["designs"], number)
+        number += 1
+    if data.cascade is not None:
+        first = 1 + sum(line.count("![") for line in lines)  # the cascade's figures are numbered after the others
+        backend = data.cascade.flight.meta.get("backend", data.backend)
+        lines += cascade_section(data.cascade, figures, number, first_figure=first, backend=backend)
     return "\n".join(lines)
 
 
@@ -275,6 +283,9 @@ def write_report(data: ReportData, out_dir: str | os.PathLike, *, dpi: int = 100
         figs["tradeoff"] = tradeoff_figure(data.sensors.cutoff, mark=data.sensors.mark)
     if data.designs is not None:
         figs["designs"] = plot_comparison({n: d.kick for n, d in data.designs.designs.items()})
+    if data.cascade is not None:
+        figs["cascade_path"] = path_figure(data.cascade.flight)
+        figs["cascade_error"] = tracking_error_figure(data.cascade.flight)
     names = {}
     for key, fig in figs.items():
         path = figdir / f"{key}.png"
@@ -283,4 +294,6 @@ def write_report(data: ReportData, out_dir: str | os.PathLike, *, dpi: int = 100
         names[key] = f"figures/{key}.png"
     atomic_write(out / "hover_linear.json", linear_to_json(data.hover.linear))
     data.kick.save_csv(out / "kick.csv")
+    if data.cascade is not None:
+        data.cascade.flight.save_csv(out / "mission.csv")
     return atomic_write(out / "report.md", render_markdown(data, names))

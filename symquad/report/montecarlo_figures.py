@@ -25,7 +25,7 @@ from matplotlib.figure import Figure
 
 from .._io import atomic_write, make_dir
 from ..errors import ParameterError
-from ..sim.batch import METRICS
+from ..sim.batch import CASCADE_METRICS, METRICS
 from ..sim.results import SimResult
 from .sim_figures import _figure, plot_overview
 
@@ -171,7 +171,8 @@ def outcome_figure(result, metric: str = "peak_attitude_error") -> Figure:
     ----------
     result : StudyResult
     metric : str
-        One of :data:`~symquad.sim.batch.METRICS`.
+        One of :data:`~symquad.sim.batch.METRICS` (a cascade study's also
+        :data:`~symquad.sim.batch.CASCADE_METRICS`: its position errors).
 
     Returns
     -------
@@ -183,8 +184,9 @@ def outcome_figure(result, metric: str = "peak_attitude_error") -> Figure:
         If the study draws nothing or ``metric`` is unknown.
     """
     r = _check(result)
-    if metric not in METRICS:
-        raise ParameterError(f"metric must be one of {', '.join(METRICS)}; got {metric!r}")
+    allowed = METRICS + (CASCADE_METRICS if r.study.controller == "cascade" else ())
+    if metric not in allowed:
+        raise ParameterError(f"metric must be one of {', '.join(allowed)}; got {metric!r}")
     drawn = r.study.drawn
     if not drawn:
         raise ParameterError("the study draws no quantity: there is nothing to plot the outcome against")
@@ -232,8 +234,9 @@ def save_study_figures(
     """
     out = make_dir(out_dir)
     makers = {"metrics.png": lambda: metric_histograms(result)}
-    if result.study.drawn:
-        makers["outcomes.png"] = lambda: outcome_figure(result)
+    if result.study.drawn:  # a cascade's flights are judged by how well they track, the PID's by the attitude
+        metric = "max_position_error" if result.study.controller == "cascade" else "peak_attitude_error"
+        makers["outcomes.png"] = lambda: outcome_figure(result, metric)
     if worst is not None:
         makers["worst_flight.png"] = lambda: plot_overview(worst)
     paths = []

@@ -14,11 +14,24 @@ from dataclasses import dataclass
 
 from .._checks import as_choice, as_int, as_positive, as_vector
 from ..analysis.tradeoff import CUTOFFS, REFERENCE_CHAIN, REFERENCE_PERIOD, TAU_CFS
+from ..control.cascade import CASCADE_BREAK_POINTS, CascadeGains
+from ..control.missions import Waypoint, WaypointMission
 from ..control.pid import ANTIWINDUP, DEFAULT_PERIOD
 from ..control.sensors import SensorChain
 from ..errors import ParameterError
 
-__all__ = ["ReportPlan", "default_plan"]
+__all__ = ["ReportPlan", "default_plan", "REPORT_MISSION"]
+
+#: The waypoint mission of the section "The whole flight controller": from the hover at 10 m, a
+#: 4 m square climbing 2 m on its second side and back to the start, each waypoint reached within
+#: 0.5 m, flown at 1 m/s (the minimum-snap trajectory through the waypoints at that average speed).
+REPORT_MISSION = WaypointMission(
+    tuple(
+        Waypoint(p) for p in ((0.0, 0.0, 10.0), (4.0, 0.0, 10.0), (4.0, 4.0, 12.0), (0.0, 4.0, 12.0), (0.0, 0.0, 10.0))
+    ),
+    acceptance_radius=0.5,
+    speed=1.0,
+)
 
 
 @dataclass(frozen=True)
@@ -70,6 +83,19 @@ class ReportPlan:
     sensor_accel_noise : float
         Accelerometer noise density of that sweep [m/s^2/sqrt(Hz)] (an MPU-6000's datasheet
         400 ug/sqrt(Hz)).
+    cascade : bool
+        Whether the report has the section "The whole flight controller".
+    cascade_mission : WaypointMission
+        The mission it flies (:data:`REPORT_MISSION`), from the hover at its first waypoint.
+    cascade_duration : float
+        The flight's duration [s] (at least the trajectory's).
+    cascade_gains : CascadeGains or None
+        The cascade flown and analysed; None: the preset's
+        :func:`~symquad.control.cascade.default_cascade` at the plan's ``period``.
+    cascade_validate : tuple of str
+        The break points (of :data:`~symquad.control.cascade.CASCADE_BREAK_POINTS`) whose gain
+        margins are found again by bisection on the nonlinear flight: by default the outer levels',
+        the acceleration and velocity setpoints (about 8 s of flights); () for none.
 
     Raises
     ------
@@ -109,6 +135,11 @@ class ReportPlan:
     sensor_mark: float = 30.0
     sensor_tau_cfs: tuple[float, ...] = TAU_CFS
     sensor_accel_noise: float = 400e-6 * 9.80665
+    cascade: bool = True
+    cascade_mission: WaypointMission = REPORT_MISSION
+    cascade_duration: float = 22.0
+    cascade_gains: CascadeGains | None = None
+    cascade_validate: tuple[str, ...] = tuple(f"{level}_{a}" for level in ("acc_sp", "vel_sp") for a in "xyz")
 
     def __post_init__(self) -> None:
         set_ = lambda n, v: object.__setattr__(self, n, v)  # noqa: E731
@@ -153,6 +184,30 @@ class ReportPlan:
             raise ParameterError(
                 f"sensor_mark must be one of sensor_cutoffs {self.sensor_cutoffs}, got {self.sensor_mark!r}"
             )
+        if not isinstance(self.cascade, bool):
+            raise ParameterError(f"cascade must be true or false, got {self.cascade!r}")
+        if isinstance(self.cascade_validate, str):
+            raise ParameterError(f"cascade_validate must be a tuple of break points, got {self.cascade_validate!r}")
+        set_(
+            "cascade_validate",
+            tuple(as_choice("cascade_validate", str(v), CASCADE_BREAK_POINTS) for v in self.cascade_validate),
+        )
+        if not isinstance(self.cascade_mission, WaypointMission):
+            raise ParameterError(
+                f"cascade_mission must be a WaypointMission, got {type(self.cascade_mission).__name__}"
+            )
+        if self.cascade_gains is not None and not isinstance(self.cascade_gains, CascadeGains):
+            raise ParameterError(
+                f"cascade_gains must be a CascadeGains or None (the preset's default cascade), "
+                f"got {type(self.cascade_gains).__name__}"
+            )
+        duration = as_positive("cascade_duration", self.cascade_duration, "s")
+        end = self.cascade_mission.trajectory().duration
+        if duration < end:
+            raise ParameterError(
+                f"cascade_duration must be at least the mission's trajectory ({end:.3g} s), got {duration!r}"
+            )
+        set_("cascade_duration", duration)
 
 
 def default_plan(seed: int = 1, period: float = DEFAULT_PERIOD) -> ReportPlan:

@@ -14,8 +14,6 @@ scenarios
     The named, seeded experiments (kick, step, gust, mismatch, PD vs PID).
 batch
     ``simulate_batch``: many flights in one compiled driver, metrics computed as they go.
-missions
-    Missions and trajectories: hold, waypoints, circle, figure-eight, minimum snap, flatness feed-forward.
 """
 
 from .._lazy import attach
@@ -31,18 +29,5 @@ __getattr__, __dir__, __all__ = attach(
             ("SCENARIOS", "Scenario", "make_scenario", "run_scenario", "compare_pd_pid", "pd_offset"), "scenarios"
         ),
         **dict.fromkeys(("simulate_batch", "BatchResult"), "batch"),
-        **dict.fromkeys(
-            (
-                "HoldPoint",
-                "WaypointMission",
-                "Circle",
-                "FigureEight",
-                "MinimumSnap",
-                "mission_from_table",
-                "read_mission",
-                "flatness_feedforward",
-            ),
-            "missions",
-        ),
     },
 )

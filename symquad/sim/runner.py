@@ -1,13 +1,25 @@
-"""Nonlinear closed-loop simulation: the plant with the sampled PID controller.
+"""Nonlinear closed-loop simulation: the plant with a sampled controller (PID, state feedback, cascade).
 
-The controller of :mod:`symquad.control.pid` samples the state every ``period`` seconds and
+The controller (:mod:`symquad.control.pid`, :mod:`symquad.control.state_feedback` or the cascade of
+:mod:`symquad.control.cascade`) samples the state every ``period`` seconds and
 holds its rotor-speed command (zero-order hold); the plant (:func:`symquad.model.equations.dynamics`
 plus the external disturbances) is integrated over each period by ``n_substeps`` fixed RK4
 steps of ``dt`` (:mod:`symquad.model.integrate`), or by CVODES as the accurate reference.
 
+What depends on the controller's kind (the names of its law Function's memory and vector, its
+memory's and setpoint's signals, its first memory, its setpoints, its mixer, its metadata and the
+signals it adds) is one :class:`KindAdapter` per kind (:func:`kind_adapter`). A cascade flight's
+memory is ``z`` (:data:`~symquad.control.cascade.CASCADE_STATE_LAYOUT`, from
+:meth:`~symquad.control.cascade.CascadeController.initial_memory`), its setpoints its reference's
+(:meth:`~symquad.control.cascade.CascadeController.setpoints`); after the run the law is evaluated
+once more over all samples (one vectorised call) for the signals between its levels
+(:data:`CASCADE_SIGNALS`, the attitude setpoint as angles :data:`ATTITUDE_SETPOINT_LABELS`), and
+``meta["tracking"]`` holds :func:`~symquad.sim.metrics.tracking_metrics`.
+
 The closed-loop step (controller update, hold, RK4 substeps) is one CasADi Function
-``cl_step(xa, r, d, p, c)`` of the augmented state ``xa = [x (12), xi (4)]``, the setpoints
-``r`` (4), the disturbance ``d = [F (3, inertial, N), tau (3, body, N m)]``, the plant
+``cl_step(xa, r, d, p, c)`` of the augmented state ``xa = [x (12), xi (4)]`` (the cascade's
+``[x, z]``), the setpoints ``r`` (4; the cascade's :data:`~symquad.control.cascade.CASCADE_SETPOINT_LAYOUT`),
+the disturbance ``d = [F (3, inertial, N), tau (3, body, N m)]``, the plant
 parameters ``p`` (25) and the controller vector ``c``. ``cl_rollout`` is its ``mapaccum``
 over a chunk of periods, so the loop over periods runs inside (compiled) CasADi; Python
 only loops over chunks and checks each for divergence. Backends:
@@ -44,8 +56,19 @@ from .._checks import as_choice, as_int, as_positive, as_vector
 from .._limits import check_memory, check_steps
 from .._progress import progress
 from ..codegen.generate import BACKENDS as CODE_BACKENDS
+from ..control.cascade import (
+    CASCADE_BREAK_POINTS,
+    CASCADE_SETPOINT_LAYOUT,
+    CASCADE_SETPOINT_UNITS,
+    CASCADE_STATE_LAYOUT,
+    CASCADE_STATE_UNITS,
+    CASCADE_VECTOR_LAYOUT,
+    CascadeController,
+)
+from ..control.missions import WaypointMission
 from ..control.pid import CONTROLLER_STATE_LABELS, N_XI, SETPOINT_LABELS, PIDController, unpack_control
 from ..control.sensors import N_NOISE, N_S, SensorChain, SensorLayout, measure, specific_force
+from ..control.state_feedback import StateFeedbackController
 from ..errors import ParameterError, SimulationError
 from ..loop.actuator import Actuator
 from ..loop.kernels import kernel_key, prepare
@@ -62,9 +85,26 @@ from ..loop.step import closed_loop_functions as closed_loop_functions  # its fo
 from ..model.allocation import VIRTUAL_INPUT_LABELS, VIRTUAL_INPUT_UNITS
 from ..model.equations import INPUT_LABELS, INPUT_UNITS, N_INPUTS, N_STATES, STATE_LABELS, STATE_UNITS, QuadModel
 from ..model.paramfile import params_to_toml
+from .metrics import tracking_metrics
 from .results import SimResult
 
-__all__ = ["simulate", "closed_loop", "ClosedLoop", "BACKENDS", "DEFAULT_THETA_LIMIT", "substeps", "periods"]
+__all__ = [
+    "simulate",
+    "closed_loop",
+    "ClosedLoop",
+    "BACKENDS",
+    "DEFAULT_THETA_LIMIT",
+    "substeps",
+    "periods",
+    "describe_reference",
+    "attitude_setpoint_angles",
+    "CASCADE_SIGNALS",
+    "ATTITUDE_SETPOINT_LABELS",
+    "Controller",
+    "KindAdapter",
+    "CascadeAdapter",
+    "kind_adapter",
+]
 
 #: Integration backends of :func:`simulate`.
 BACKENDS: tuple[str, ...] = CODE_BACKENDS + ("cvodes",)
@@ -77,6 +117,8 @@ _DOUBLES_PER_SAMPLE = 120
 _CHUNK_STEPS = 10**6
 
 
+#: The controllers a closed loop flies: the paper's PID, the state feedback, the cascade.
+Controller = PIDController | StateFeedbackController | CascadeController
 _cvodes_plant = functools.lru_cache(maxsize=16)(cvodes_plant)  # one integrator per (period, rtol, atol)
 #: The signals a flight with a sensor chain adds: what the control law reads.
 SENSOR_SIGNAL_LABELS: tuple[str, ...] = ("wx_meas", "wy_meas", "wz_meas", "phi_meas", "theta_meas", "psi_meas")
@@ -107,6 +149,236 @@ def _sample(name: str, fun: Any, times: np.ndarray, unit: str) -> np.ndarray:
     return np.array([as_vector(f"{name}(t)", fun(float(t)), 3, unit) for t in times])
 
 
+def _plain(value: Any) -> Any:
+    """A JSON-able copy of a reference's field (arrays and tuples as lists)."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (tuple, list)):
+        return [_plain(v) for v in value]
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    return value
+
+
+def describe_reference(reference: Any, x0: Any = None) -> dict[str, Any]:
+    """What a cascade flies, as a JSON-able table: the reference's type and its defining fields.
+
+    ``None`` (the controller holds its start) is ``{"type": "HoldStart", "position": x0[:3],
+    "yaw": x0[8]}``; a trajectory of :mod:`symquad.control.missions` gives its class name and its
+    constructor fields (a :class:`~symquad.control.missions.MinimumSnap` its points and speed or
+    durations, not its solved coefficients).
+
+    Examples
+    --------
+    >>> from symquad.control.missions import Circle
+    >>> describe_reference(Circle(radius=2.0, speed=1.0))["type"]
+    'Circle'
+    >>> describe_reference(None, [1, 2, 3] + [0] * 9)
+    {'type': 'HoldStart', 'position': [1.0, 2.0, 3.0], 'yaw': 0.0}
+    """
+    if reference is None:
+        xv = np.zeros(N_STATES) if x0 is None else as_vector("x0", x0, N_STATES)
+        return {"type": "HoldStart", "position": xv[0:3].tolist(), "yaw": float(xv[8])}
+    out: dict[str, Any] = {"type": type(reference).__name__}
+    if dataclasses.is_dataclass(reference):
+        for f in dataclasses.fields(reference):
+            if f.init:
+                out[f.name] = _plain(getattr(reference, f.name))
+    else:
+        out["repr"] = repr(reference)
+    return out
+
+
+@dataclass
+class _Extra:
+    """Signals (rows of ``m`` samples) and meta entries added to a result beyond the common ones."""
+
+    m: int
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
+    units: dict[str, str] = field(default_factory=dict)
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def put(self, names: Any, unit: Any, rows: np.ndarray) -> None:
+        """Signals ``names`` from the rows of ``rows`` (one unit for all, or one each)."""
+        units = [unit] * len(names) if isinstance(unit, str) else list(unit)
+        for j, (name, u) in enumerate(zip(names, units, strict=True)):
+            self.signals[name] = np.ascontiguousarray(rows[j])
+            self.units[name] = u
+
+
+class KindAdapter:
+    """What the runner needs of one controller kind, in one place (:func:`kind_adapter` gives a controller's).
+
+    The PID and the state feedback share this one: their law Function takes ``(x, xi, r, c)`` and
+    returns ``xi_next``, their memory is the 4 integrators from zero, their setpoints the attitude
+    and the altitude. :class:`CascadeAdapter` overrides what differs.
+    """
+
+    memory, vector, memory_next = "xi", "c", "xi_next"
+    memory_labels: tuple[str, ...] = CONTROLLER_STATE_LABELS
+    memory_units: tuple[str, ...] = CLOSED_LOOP_STATE_UNITS[N_STATES:]
+    setpoint_labels: tuple[str, ...] = SETPOINT_LABELS
+    setpoint_units: tuple[str, ...] = ("rad",) * 3 + ("m",)
+    #: Doubles per sample a flight holds beyond the common ones (its added signals, their evaluation).
+    extra_doubles = 0
+
+    def __init__(self, kind: str):
+        self.kind = kind
+
+    @property
+    def n_memory(self) -> int:
+        return len(self.memory_labels)
+
+    def antiwindup(self, ctl: Any) -> str:
+        return str(ctl.antiwindup)
+
+    def memory0(self, ctl: Any, x0: np.ndarray, xi0: Any) -> np.ndarray:
+        return np.zeros(N_XI) if xi0 is None else as_vector("xi0", xi0, N_XI)
+
+    def setpoints(self, ctl: Any, times: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        return np.asarray(ctl.setpoints(times, z0=float(x0[2])))
+
+    def call(self, ctl: Any, x: Any, mem: Any, r: Any, c: Any) -> dict[str, Any]:
+        """The law at one sample: its outputs by name (the memory's next value as ``memory_next``)."""
+        return ctl.function.call({"x": x, self.memory: mem, "r": r, self.vector: c})
+
+    def mixer(self, c: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(mix, alloc, w_max)`` from the controller vector."""
+        q = unpack_control(c)
+        return q["mix"], q["alloc"], float(q["w_max"])
+
+    def meta(self, ctl: Any, x0: np.ndarray) -> dict[str, Any]:
+        return {"antiwindup": ctl.antiwindup, "gains": list(ctl.gains)}
+
+    def add_signals(self, loop: ClosedLoop, extra: _Extra, xa: np.ndarray, refs: np.ndarray, x_law: Any) -> None:
+        """Signals a kind adds after the run, over the ``extra.m`` samples kept (none for the PID)."""
+
+
+#: The signals between the cascade's levels (:func:`~symquad.control.cascade.cascade_law`'s outputs)
+#: a cascade flight adds, ``(output, names, unit)``; ``phi_ref, theta_ref, psi_ref`` are the attitude
+#: setpoint ``R_sp`` as Z-Y-X angles, so a cascade result's attitude error (its status) is the attitude loop's.
+CASCADE_SIGNALS: tuple[tuple[str, tuple[str, ...], str], ...] = (
+    ("vel_sp", ("vel_sp_x", "vel_sp_y", "vel_sp_z"), "m/s"),
+    ("acc_sp", ("acc_sp_x", "acc_sp_y", "acc_sp_z"), "m/s^2"),
+    ("thrust_sp", ("thrust_sp_x", "thrust_sp_y", "thrust_sp_z"), "N"),
+    ("att_err", ("att_err_roll", "att_err_pitch", "att_err_yaw"), "rad"),
+    ("rate_sp", ("rate_sp_roll", "rate_sp_pitch", "rate_sp_yaw"), "rad/s"),
+    ("alpha", ("alpha_roll", "alpha_pitch", "alpha_yaw"), "rad/s^2"),
+)
+#: The attitude setpoint of a cascade flight as Z-Y-X angles [rad] (from ``R_sp``).
+ATTITUDE_SETPOINT_LABELS: tuple[str, ...] = ("phi_ref", "theta_ref", "psi_ref")
+
+
+def attitude_setpoint_angles(R_sp: np.ndarray) -> np.ndarray:
+    """Z-Y-X angles (N, 3) [rad] of rotation matrices given flattened column-major, shape (N, 9).
+
+    Examples
+    --------
+    >>> from symquad.model.frames import rotation_matrix
+    >>> R = np.array(rotation_matrix(0.1, -0.2, 0.3)).ravel(order="F")
+    >>> attitude_setpoint_angles(R[None, :]).round(12).tolist()
+    [[0.1, -0.2, 0.3]]
+    """
+    R = np.asarray(R_sp, dtype=float)
+    # R[i, j] sits at i + 3 j
+    return np.column_stack(
+        [np.arctan2(R[:, 5], R[:, 8]), -np.arcsin(np.clip(R[:, 2], -1.0, 1.0)), np.arctan2(R[:, 1], R[:, 0])]
+    )
+
+
+class CascadeAdapter(KindAdapter):
+    """The cascade (:mod:`symquad.control.cascade`): ``cascade(x, z, r, k)``, its memory ``z`` from
+    :meth:`~symquad.control.cascade.CascadeController.initial_memory`, its setpoints the reference's."""
+
+    memory, vector, memory_next = "z", "k", "z_next"
+    memory_labels = CASCADE_STATE_LAYOUT.labels
+    memory_units = CASCADE_STATE_UNITS
+    setpoint_labels = CASCADE_SETPOINT_LAYOUT.labels
+    setpoint_units = CASCADE_SETPOINT_UNITS
+    extra_doubles = 160  # the memory, the setpoint, the law's outputs over the samples and their signals
+
+    def antiwindup(self, ctl: Any) -> str:
+        return "none"  # the cascade's integrators are limited in the law; the key's anti-windup is unused
+
+    def memory0(self, ctl: Any, x0: np.ndarray, xi0: Any) -> np.ndarray:
+        if xi0 is None:
+            return np.asarray(ctl.initial_memory(x0), dtype=float)
+        return as_vector("xi0", xi0, self.n_memory)  # the whole memory z, order CASCADE_STATE_LAYOUT
+
+    def setpoints(self, ctl: Any, times: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        return np.asarray(ctl.setpoints(times, x0=x0), dtype=float)
+
+    def mixer(self, c: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        q = CASCADE_VECTOR_LAYOUT.unpack(c[: len(CASCADE_VECTOR_LAYOUT)])
+        return q["mix"].reshape(4, 4, order="F"), q["alloc"].reshape(4, 4, order="F"), float(q["w_max"])
+
+    def meta(self, ctl: Any, x0: np.ndarray) -> dict[str, Any]:
+        return {
+            "gains": ctl.gains.to_dict(),
+            "reference": describe_reference(ctl.reference, x0),
+            "loop_gains": dict(zip(CASCADE_BREAK_POINTS, (float(g) for g in ctl.loop_gains), strict=True)),
+            "outer_ratio": int(ctl.outer_ratio),
+        }
+
+    def add_signals(self, loop: ClosedLoop, extra: _Extra, xa: np.ndarray, refs: np.ndarray, x_law: Any) -> None:
+        """The signals between the levels, from one vectorised call of the law over the samples."""
+        m = extra.m
+        ctl = loop.controller
+        x = xa[:m, :N_STATES] if x_law is None else x_law[:m]
+        ins = {"x": x, "z": xa[:m, N_STATES : N_STATES + self.n_memory], "r": refs[:m]}
+        keys = [key for key, _, _ in CASCADE_SIGNALS] + ["R_sp"]
+        rows: dict[str, list[np.ndarray]] = {key: [] for key in keys}
+        block = min(m, _MAP_BLOCK)
+        law = _law_map(ctl.function, block)
+        k = ctl.vector()
+        for start in range(0, m, block):  # blocks of one mapped Function: its cost does not grow with m
+            stop = min(start + block, m)
+            cols = {}
+            for name, a in ins.items():
+                part = a[start:stop]
+                if stop - start < block:  # the last block padded with its last sample
+                    part = np.vstack([part, np.repeat(part[-1:], block - (stop - start), axis=0)])
+                cols[name] = np.ascontiguousarray(part.T)
+            out = law.call({**cols, "k": k})
+            for key in keys:
+                rows[key].append(np.array(out[key])[:, : stop - start])
+        vals = {key: np.hstack(v) for key, v in rows.items()}
+        for key, names, unit in CASCADE_SIGNALS:
+            extra.put(names, unit, vals[key])
+        extra.put(ATTITUDE_SETPOINT_LABELS, "rad", attitude_setpoint_angles(vals["R_sp"].T).T)
+
+
+#: Samples per call of the mapped law that evaluates a cascade flight's signals.
+_MAP_BLOCK = 1024
+
+
+@functools.lru_cache(maxsize=8)
+def _law_map(function: ca.Function, block: int) -> ca.Function:
+    """The law Function mapped over ``block`` samples (built once per law and size)."""
+    return function.map(block)
+
+
+_LAWS: dict[str, KindAdapter] = {
+    "pid": KindAdapter("pid"),
+    "state-feedback": KindAdapter("state-feedback"),
+    "cascade": CascadeAdapter("cascade"),
+}
+
+
+def kind_adapter(controller: Any) -> KindAdapter:
+    """What the runner and the batch need of a controller's kind (ParameterError for anything else).
+
+    Examples
+    --------
+    >>> from symquad import presets
+    >>> from symquad.control.cascade import cascade_controller
+    >>> a = kind_adapter(cascade_controller(presets.gibiansky()))
+    >>> a.kind, a.memory, a.vector, a.setpoint_labels[:3]
+    ('cascade', 'z', 'k', ('x_ref', 'y_ref', 'z_ref'))
+    """
+    return _LAWS[controller_kind(controller)]
+
+
 @dataclass(frozen=True, eq=False)
 class ClosedLoop:
     """A plant and a controller ready to simulate. Build it with :func:`closed_loop`.
@@ -115,7 +387,7 @@ class ClosedLoop:
     ----------
     model : QuadModel
         The plant (its bound parameters are the plant's).
-    controller : PIDController
+    controller : PIDController, StateFeedbackController or CascadeController
         The controller (its parameters may differ from the plant's: mismatch).
     dt : float
         RK4 step [s]; ``controller.period = n_substeps * dt``.
@@ -135,7 +407,7 @@ class ClosedLoop:
     """
 
     model: QuadModel
-    controller: PIDController
+    controller: Controller
     dt: float
     n_substeps: int
     backend: str
@@ -180,6 +452,7 @@ class ClosedLoop:
         theta_limit: float = DEFAULT_THETA_LIMIT,
         meta: dict | None = None,
         seed: int = 0,
+        mission: WaypointMission | None = None,
     ) -> SimResult:
         """Simulate from ``x0`` for ``t_final`` seconds.
 
@@ -193,8 +466,10 @@ class ClosedLoop:
             External force on the body in the inertial frame [N] and torque in the body
             frame [N m], constant or functions of time [s]; sampled at the controller
             instants and held over the period.
-        xi0 : array_like (4,), optional
-            Initial integrator states (zeros).
+        xi0 : array_like, optional
+            The controller's initial memory: the PID's 4 integrator states (zeros by default); the
+            cascade's whole memory ``z``, order :data:`~symquad.control.cascade.CASCADE_STATE_LAYOUT`
+            (default :meth:`~symquad.control.cascade.CascadeController.initial_memory` of ``x0``).
         theta_limit : float
             ``|theta|`` [rad] at which the run stops as diverged, in (0, pi/2].
         meta : dict, optional
@@ -202,6 +477,10 @@ class ClosedLoop:
         seed : int
             Seed of the sensor errors (:meth:`~symquad.control.sensors.SensorChain.noise_sequence`,
             one column per period); used only with a noisy chain (a noise-free one gets zeros).
+        mission : WaypointMission, optional
+            The mission a cascade flies (its reference the mission's
+            :meth:`~symquad.control.missions.WaypointMission.trajectory`): the tracking metrics then
+            say when each waypoint was reached. Only with a cascade.
 
         Returns
         -------
@@ -214,8 +493,14 @@ class ClosedLoop:
         SimulationError
             If the compiled rollout reports a failed step (the message names the period).
         """
+        law = kind_adapter(self.controller)
         x0v = np.zeros(N_STATES) if x0 is None else as_vector("x0", x0, N_STATES)
-        xi0v = np.zeros(N_XI) if xi0 is None else as_vector("xi0", xi0, N_XI)
+        xi0v = law.memory0(self.controller, x0v, xi0)
+        if mission is not None and (law.kind != "cascade" or not isinstance(mission, WaypointMission)):
+            raise ParameterError(
+                f"mission must be a WaypointMission flown by a CascadeController, got {type(mission).__name__} "
+                f"with a {law.kind} controller"
+            )
         t_final = as_positive("t_final", t_final, "s")
         theta_limit = as_positive("theta_limit", theta_limit, "rad")
         if theta_limit > math.pi / 2:
@@ -232,11 +517,11 @@ class ClosedLoop:
         check_memory(
             "t_final",
             t_final,
-            (n + 1) * 8.0 * _DOUBLES_PER_SAMPLE,
+            (n + 1) * 8.0 * (_DOUBLES_PER_SAMPLE + law.extra_doubles),
             f"{n + 1:.3g} samples at the controller period {period:g} s; shorten t_final",
         )
         times = period * np.arange(n + 1)
-        refs = self.controller.setpoints(times, z0=float(x0v[2]))
+        refs = law.setpoints(self.controller, times, x0v)
         if force is None and torque is None:
             dist = np.zeros((len(times), len(DISTURBANCE_LABELS)))
         else:
@@ -246,7 +531,7 @@ class ClosedLoop:
         xa0 = np.concatenate([x0v, xi0v])
         lay = self.sensor_layout
         if self.actuator is not None or lay is not None:  # the first command, from the true state
-            w0 = self.controller.function.call({"x": x0v, "xi": xi0v, "r": refs[0], "c": c})["w"]
+            w0 = law.call(self.controller, x0v, xi0v, refs[0], c)["w"]
         if self.actuator is not None:  # [c; a] and the actuator states, started at the first command
             xa0 = np.concatenate([xa0, self.actuator.initial_state(self.actuator.layout(self.n_substeps), w0)])
             c = np.concatenate([c, self.actuator.vector()])
@@ -255,13 +540,13 @@ class ClosedLoop:
             x0d = ca.DM(x0v)
             f0 = specific_force(x0d, plant_rhs(x0d, w0, p, ca.DM(dist[0])), self.model.params.gravity)
             xa0 = np.concatenate([xa0, self.sensors.initial_state(lay, x0v, np.array(ca.evalf(f0)).ravel(), period)])
-            c = np.concatenate([c, self.sensors.vector()])
+            c = np.concatenate([c, self.sensors.vector(period)])
             if self.sensors.noisy:
                 noise = np.ascontiguousarray(self.sensors.noise_sequence(n + 1, period, seed).T)
             else:
                 noise = np.zeros((n + 1, N_NOISE))
         if self.backend == "cvodes":
-            xa, ctrl, bad, msg = self._run_cvodes(xa0, refs, dist, p, c, theta_limit)
+            xa, ctrl, bad, msg = self._run_cvodes(law, xa0, refs, dist, p, c, theta_limit)
             w, v = ctrl[:, :N_INPUTS], ctrl[:, N_INPUTS:]
         else:
             xa, w, v, bad, msg = self._run_rollout(xa0, refs, dist, p, c, theta_limit, noise)
@@ -274,33 +559,36 @@ class ClosedLoop:
             else:
                 w[m - 1], v[m - 1] = w_last, v_last
         elif bad is None:  # the command at the final sample
-            last = self.controller.function.call(
-                {
-                    "x": xa[-1, :N_STATES],
-                    "xi": xa[-1, N_STATES : N_STATES + N_XI],
-                    "r": refs[m - 1],
-                    "c": self.controller.vector(),
-                }
-            )
+            mem = xa[-1, N_STATES : N_STATES + law.n_memory]
+            last = law.call(self.controller, xa[-1, :N_STATES], mem, refs[m - 1], self.controller.vector())
             w_last, v_last = (np.array(last[k]).ravel() for k in ("w", "v_cmd"))
             if len(w) < m:
                 w, v = np.vstack([w, w_last]), np.vstack([v, v_last])
             else:  # the rollout left a spare row for it
                 w[m - 1], v[m - 1] = w_last, v_last
-        res = self._result(times[:m], xa, w[:m], v[:m], refs[:m], dist[:m], bad, msg, theta_limit, meta)
+        extra = _Extra(m)
+        x_law = None
         if noise is not None and self.sensors is not None and lay is not None:
-            self._add_sensor_signals(res, xa, noise[:m], c[-N_S:], self.sensors, lay, seed)
+            x_law = self._add_sensor_signals(extra, xa, noise[:m], c[-N_S:], self.sensors, lay, seed)
+        law.add_signals(self, extra, xa, refs, x_law)
+        res = self._result(
+            law, x0v, times[:m], xa, w[:m], v[:m], refs[:m], dist[:m], bad, msg, theta_limit, meta, extra
+        )
+        if law.kind == "cascade":
+            res.meta["tracking"] = tracking_metrics(res, mission)
         return res
 
-    def _add_sensor_signals(self, res, xa, noise, s, chain: SensorChain, lay: SensorLayout, seed) -> None:
-        """The filtered rates and the estimate the law read at each sample, and the chain in the meta."""
+    def _add_sensor_signals(self, extra: _Extra, xa, noise, s, chain: SensorChain, lay: SensorLayout, seed) -> Any:
+        """The filtered rates and the estimate the law read at each sample, and the chain in the meta;
+        returns the state the law read (N, 12): the true one with the rates and angles replaced."""
         k = xa.shape[1] - lay.n_states
         read = np.array(_measured(lay)(xa[:, :N_STATES].T, xa[:, k:].T, noise.T, s, self.controller.period))
-        for j, (name, unit) in enumerate(zip(SENSOR_SIGNAL_LABELS, SENSOR_SIGNAL_UNITS)):
-            res.signals[name] = np.ascontiguousarray(read[j])
-            res.units[name] = unit
-        res.meta["sensors"] = chain.to_dict()
-        res.meta["noise_seed"] = seed if chain.noisy else None
+        extra.put(SENSOR_SIGNAL_LABELS, SENSOR_SIGNAL_UNITS, read)
+        extra.meta["sensors"] = chain.to_dict()
+        extra.meta["noise_seed"] = seed if chain.noisy else None
+        x_law = xa[:, :N_STATES].copy()
+        x_law[:, 9:12], x_law[:, 6:9] = read[0:3].T, read[3:6].T
+        return x_law
 
     # ----- the loops --------------------------------------------------------------------
     @staticmethod
@@ -380,14 +668,13 @@ class ClosedLoop:
             return xs[: bad + 1], w[: bad + 1], v[: bad + 1], t_bad, self._why(xs[bad + 1], theta_limit)
         return xs, w, v, None, ""
 
-    def _run_cvodes(self, xa0, refs, dist, p, c, theta_limit):
+    def _run_cvodes(self, law: KindAdapter, xa0, refs, dist, p, c, theta_limit):
         plant = self.functions["plant"]
-        pid = self.controller.function
         n = len(refs) - 1
         xs, cs = [xa0], []
         xa = xa0
         for k in range(n):
-            out = pid.call({"x": xa[:N_STATES], "xi": xa[N_STATES:], "r": refs[k], "c": c})
+            out = law.call(self.controller, xa[:N_STATES], xa[N_STATES:], refs[k], c)
             ctrl = np.concatenate([np.array(out[key]).ravel() for key in ("w", "v_cmd")])
             t_bad = (k + 1) * self.controller.period
             try:
@@ -395,7 +682,7 @@ class ClosedLoop:
             except RuntimeError as exc:
                 cs.append(ctrl)
                 return np.array(xs), np.array(cs), t_bad, f"CVODES failed: {str(exc).splitlines()[0]}"
-            nxt = np.concatenate([xf, np.array(out["xi_next"]).ravel()])
+            nxt = np.concatenate([xf, np.array(out[law.memory_next]).ravel()])
             cs.append(ctrl)
             if self._first_bad(nxt[None, :], theta_limit, ctrl[None, :]) is not None:
                 return np.array(xs), np.array(cs), t_bad, self._why(nxt, theta_limit)
@@ -409,7 +696,9 @@ class ClosedLoop:
             return "non-finite state"
         return f"|theta| reached {math.degrees(theta_limit):.3g} deg (Euler-angle singularity at 90 deg)"
 
-    def _result(self, times, xa, w, v, refs, dist, t_bad, msg, theta_limit, meta) -> SimResult:
+    def _result(
+        self, law: KindAdapter, x0, times, xa, w, v, refs, dist, t_bad, msg, theta_limit, meta, extra: _Extra
+    ) -> SimResult:
         signals: dict[str, np.ndarray] = {}
         units: dict[str, str] = {}
 
@@ -420,25 +709,25 @@ class ClosedLoop:
 
         # one transposed copy each, so that every signal is a contiguous row (of the plant and
         # integrator states only: an actuator's delay line can hold thousands of states per sample)
-        xa_t, w_t, v_t = (np.ascontiguousarray(a.T) for a in (xa[:, : N_STATES + N_XI], w, v))
+        n_mem = law.n_memory
+        xa_t, w_t, v_t = (np.ascontiguousarray(a.T) for a in (xa[:, : N_STATES + n_mem], w, v))
         put(STATE_LABELS, STATE_UNITS, xa_t[:N_STATES].T)
         put(INPUT_LABELS, INPUT_UNITS, w_t.T)
-        put(CONTROLLER_STATE_LABELS, CLOSED_LOOP_STATE_UNITS[N_STATES:], xa_t[N_STATES : N_STATES + N_XI].T)
+        put(law.memory_labels, law.memory_units, xa_t[N_STATES : N_STATES + n_mem].T)
         put(_CMD_LABELS, VIRTUAL_INPUT_UNITS, v_t.T)
-        q = unpack_control(self.controller.vector())
-        mix, alloc = q["mix"], q["alloc"]
+        mix, alloc, w_max = law.mixer(self.controller.vector())
         gamma_cmd = v @ mix.T
-        gmax = q["w_max"] ** 2
+        gmax = w_max**2
         put(VIRTUAL_INPUT_LABELS, VIRTUAL_INPUT_UNITS, (w**2) @ alloc.T)
         saturated = ((gamma_cmd < 0) | (gamma_cmd > gmax)).astype(float)
         put(("n_sat",), ("-",), saturated @ np.ones((saturated.shape[1], 1)))  # a matrix product: fast
-        put(SETPOINT_LABELS, ("rad",) * 3 + ("m",), refs)
+        put(law.setpoint_labels, law.setpoint_units, refs)
         put(DISTURBANCE_LABELS, DISTURBANCE_UNITS, dist)
         ctl = self.controller
         info = {
             "backend": self.backend,
-            "antiwindup": ctl.antiwindup,
-            "gains": list(ctl.gains),
+            "controller": law.kind,
+            **law.meta(ctl, x0),
             "period": ctl.period,
             "dt": self.dt,
             "plant": self.model.params.name,
@@ -447,6 +736,9 @@ class ClosedLoop:
             "plant_params_toml": _params_toml(self.model.params),
         }
         info.update(meta or {})
+        info.update(extra.meta)
+        signals.update(extra.signals)
+        units.update(extra.units)
         return SimResult(
             times,
             signals,
@@ -492,7 +784,7 @@ def periods(t_final: float, period: float) -> int:
 
 def closed_loop(
     model: QuadModel,
-    controller: PIDController,
+    controller: Controller,
     *,
     dt: float | None = None,
     backend: str = "auto",
@@ -509,8 +801,10 @@ def closed_loop(
     ----------
     model : QuadModel
         The plant.
-    controller : PIDController
-        The controller; its period must be a whole multiple of ``dt``.
+    controller : PIDController, StateFeedbackController or CascadeController
+        The controller; its period must be a whole multiple of ``dt``. A
+        :class:`~symquad.control.cascade.CascadeController` flies its reference (or holds its start)
+        on every backend; its rate loop reads the filtered gyro of a sensor chain.
     dt : float, optional
         RK4 step [s] (default: the controller period). Ignored by ``"cvodes"``.
     backend : str
@@ -542,7 +836,7 @@ def closed_loop(
     """
     if not isinstance(model, QuadModel):
         raise ParameterError(f"model must be a QuadModel, got {type(model).__name__}")
-    kind = controller_kind(controller)  # a PIDController or a StateFeedbackController
+    kind = controller_kind(controller)  # a PIDController, a StateFeedbackController or a CascadeController
     as_choice("backend", backend, BACKENDS)
     period = controller.period
     n_sub = substeps(period, dt)
@@ -565,7 +859,7 @@ def closed_loop(
     layout = None if actuator is None else actuator.layout(n_sub)
     key = kernel_key(
         "rollout",
-        controller.antiwindup,
+        _LAWS[kind].antiwindup(controller),
         n_sub,
         chunk,
         kind=kind,
@@ -580,7 +874,7 @@ def closed_loop(
 
 def simulate(
     model: QuadModel,
-    controller: PIDController,
+    controller: Controller,
     x0: Any = None,
     t_final: float = 10.0,
     *,
@@ -597,16 +891,17 @@ def simulate(
     actuator: Actuator | None = None,
     sensors: SensorChain | None = None,
     seed: int = 0,
+    mission: WaypointMission | None = None,
 ) -> SimResult:
-    """Simulate the plant under the sampled PID controller.
+    """Simulate the plant under a sampled controller: the paper's PID, a state feedback or the cascade.
 
     Parameters
     ----------
     model : QuadModel
         The plant; for parameter mismatch bind it to other parameters than the
         controller's (``model.with_params(...)``).
-    controller : PIDController
-        See :func:`symquad.control.pid.pid_controller`.
+    controller : PIDController, StateFeedbackController or CascadeController
+        See :func:`symquad.control.pid.pid_controller` and :func:`symquad.control.cascade.cascade_controller`.
     x0 : array_like (12,), optional
         Initial state (m, m/s, rad, rad/s); default at rest at the origin.
     t_final : float
@@ -618,8 +913,9 @@ def simulate(
         ``"casadi"`` or ``"cvodes"``; see the module docstring.
     force, torque : callable or 3 floats, optional
         External inertial force [N] and body torque [N m], constant or functions of time.
-    xi0 : array_like (4,), optional
-        Initial integrator states.
+    xi0 : array_like, optional
+        The controller's initial memory (the PID's 4 integrators; the cascade's whole memory ``z``,
+        default :meth:`~symquad.control.cascade.CascadeController.initial_memory` of ``x0``).
     theta_limit : float
         ``|theta|`` [rad] at which the run is stopped as diverged.
     cache_dir : path-like, optional
@@ -635,10 +931,18 @@ def simulate(
         has the signals :data:`SENSOR_SIGNAL_LABELS` (what the law read) and its meta the chain.
     seed : int
         Seed of the sensor errors of a noisy chain.
+    mission : WaypointMission, optional
+        The waypoint mission a cascade flies (for the tracking metrics' waypoints).
 
     Returns
     -------
     SimResult
+        A cascade flight also has its memory (:data:`~symquad.control.cascade.CASCADE_STATE_LAYOUT`),
+        its setpoint (:data:`~symquad.control.cascade.CASCADE_SETPOINT_LAYOUT`), the signals between its
+        levels (:data:`CASCADE_SIGNALS`) and its attitude setpoint as angles
+        (:data:`ATTITUDE_SETPOINT_LABELS`); its ``meta`` the gains as the ``[cascade]`` table, the
+        reference (:func:`describe_reference`), the loop gains, the outer ratio and ``"tracking"``
+        (:func:`~symquad.sim.metrics.tracking_metrics`).
 
     Raises
     ------
@@ -654,6 +958,14 @@ def simulate(
     >>> res = simulate(m, ctl, [0, 0, 10, 0, 0, 0, 0, 0, 0, 1, 0, 0], 5.0, backend="casadi")
     >>> res.status, bool(abs(res["phi"][-1]) < 0.05)
     ('ok', True)
+
+    The cascade holds its start against a wind force (its integrators take the offset out):
+
+    >>> from symquad.control.cascade import cascade_controller
+    >>> res = simulate(m, cascade_controller(m.params), [0, 0, 10] + [0] * 9, 20.0, force=[0.2, 0, 0],
+    ...                backend="casadi")
+    >>> res.meta["controller"], bool(abs(res["x"][-1]) < 0.01), bool(res.meta["tracking"]["max_position_error"] < 0.5)
+    ('cascade', True, True)
     """
     loop = closed_loop(
         model,
@@ -666,4 +978,6 @@ def simulate(
         actuator=actuator,
         sensors=sensors,
     )
-    return loop.run(x0, t_final, force=force, torque=torque, xi0=xi0, theta_limit=theta_limit, meta=meta, seed=seed)
+    return loop.run(
+        x0, t_final, force=force, torque=torque, xi0=xi0, theta_limit=theta_limit, meta=meta, seed=seed, mission=mission
+    )

@@ -12,6 +12,18 @@ interval, order-statistic percentiles of each metric and the worst samples;
 opens it with its defaults: ``inf`` for a flight that never settled, an empty field for
 "not applicable") and :func:`save_summary_json` the summary. :func:`resimulate` flies one
 sample again in full (a :class:`~symquad.sim.results.SimResult`).
+
+A cascade study (``controller = "cascade"``, :mod:`symquad.studies.study`) flies each sample's
+:class:`~symquad.control.cascade.CascadeController` (its drawn gains, designed for the nominal or the
+drawn plant) on the batch path; its table adds the tracking metrics of
+:data:`~symquad.sim.batch.CASCADE_METRICS` (``rms_position_error``, ``max_position_error`` [m]: the
+3-D distance to the reference position over the samples) and ``tracked`` (the largest error within
+the study's ``max_tracking_error``). Its ``status`` is the flight's outcome without the attitude
+settling test (the attitude setpoint of a flying cascade moves), and a flight succeeds when its
+status is ``"ok"`` and it tracked. Every flight of a study flies the study's one reference (a
+hold of each flight's start, a point, a trajectory or a mission), so the batch samples it once
+for all of them; its ``peak_attitude_error`` is the batch's cascade error (the tilt from the
+commanded thrust direction and the heading error, :func:`~symquad.sim.batch.cascade_monitor`).
 """
 
 from __future__ import annotations
@@ -34,17 +46,18 @@ from .._checks import as_float, as_int
 from .._io import atomic_write
 from .._limits import MAX_STEPS, MAX_STUDY_STEPS, check_count, check_memory, check_steps
 from ..codegen.batch_loop import default_threads
+from ..control.cascade import CascadeController, cascade_controller
 from ..control.gains import PIDGains
 from ..control.pid import PIDController, pid_controller
 from ..errors import ParameterError
 from ..loop.step import DISTURBANCE_LABELS
 from ..model.equations import STATE_LABELS, STATE_UNITS, QuadModel, build_model
 from ..model.params import QuadParams
-from ..sim.batch import METRIC_UNITS, METRICS, simulate_batch
+from ..sim.batch import CASCADE_METRICS, METRIC_UNITS, METRICS, simulate_batch
 from ..sim.outcomes import OUTCOMES, classify, succeeded
 from ..sim.results import SimResult
-from ..sim.runner import periods, simulate
-from .study import QUANTITY_UNITS, Study, check_spreads, draw, sample_params, sample_values
+from ..sim.runner import describe_reference, periods, simulate
+from .study import QUANTITY_UNITS, Draws, Study, check_spreads, draw, sample_params, sample_values
 
 __all__ = [
     "run_study",
@@ -61,6 +74,7 @@ __all__ = [
     "chunks",
     "DEFAULT_CHUNK",
     "PERCENTILES",
+    "study_metrics",
 ]
 
 #: Samples per chunk (task) unless told otherwise.
@@ -77,13 +91,45 @@ def _setup(nominal: QuadParams, antiwindup: str, period: float, gains: tuple) ->
     return build_model(nominal), pid_controller(nominal, gains=named, antiwindup=antiwindup, period=period)
 
 
+@functools.lru_cache(maxsize=8)
+def _model(nominal: QuadParams) -> QuadModel:
+    return build_model(nominal)
+
+
+def _cascade_setup(study: Study, nominal: QuadParams) -> tuple[QuadModel, CascadeController]:
+    """The nominal model and cascade of a cascade study: its gains, period, reference and outer ratio."""
+    ctl = cascade_controller(
+        nominal,
+        study.cascade_gains(nominal),
+        period=study.period,
+        reference=study.trajectory,
+        outer_ratio=study.outer_ratio,
+    )
+    return _model(nominal), ctl
+
+
+def study_metrics(study: Study) -> tuple[str, ...]:
+    """The per-sample metrics of a study's table: :data:`~symquad.sim.batch.METRICS`, and for a cascade
+    study also :data:`~symquad.sim.batch.CASCADE_METRICS`.
+
+    Examples
+    --------
+    >>> from symquad.studies.study import Study
+    >>> study_metrics(Study(controller="cascade"))[-2:]
+    ('rms_position_error', 'max_position_error')
+    """
+    return METRICS + (CASCADE_METRICS if study.controller == "cascade" else ())
+
+
 def column_units(study: Study) -> dict[str, str]:
     """The columns of a study's table (``samples.csv``) and their units, in order."""
     units = {"index": "-"}
     units.update({n: QUANTITY_UNITS[n] for n in study.drawn})
-    units.update({m: METRIC_UNITS[m] for m in METRICS})
+    units.update({m: METRIC_UNITS[m] for m in study_metrics(study)})
     units["t_diverged"] = "s"
     units.update(zip(_FINAL, STATE_UNITS))
+    if study.controller == "cascade":
+        units["tracked"] = "-"
     units.update({"status": "-", "success": "-"})
     return units
 
@@ -122,25 +168,11 @@ def run_chunk(
     >>> rows["index"].tolist(), rows["status"].tolist()  # half a second is too short to settle
     ([0, 1], ['not_settled', 'not_settled'])
     """
+    if study.controller == "cascade":
+        return _cascade_chunk(study, nominal, start, stop, backend=backend, cache_dir=cache_dir, threads=threads)
     d = draw(study, nominal, start, stop)
     model, ctl = _setup(nominal, study.antiwindup, study.period, study.gains)
-    res = simulate_batch(
-        model,
-        ctl,
-        d.x0,
-        study.t_final,
-        params=d.params,
-        controller_params=d.controller_params,
-        gains=d.gains,
-        disturbances=d.disturbances,
-        dt=study.dt,
-        backend=backend,
-        cache_dir=cache_dir,
-        threads=threads,
-        settle_tol=study.success.settle_tol,
-        sensors=d.sensors,
-        seed=0 if d.noise_seeds is None else d.noise_seeds.tolist(),
-    )
+    res = _fly(study, d, model, ctl, d.gains, backend=backend, cache_dir=cache_dir, threads=threads)
     cols: dict[str, np.ndarray] = {"index": d.index}
     cols.update(d.values)
     cols.update(res.metrics)
@@ -148,9 +180,7 @@ def run_chunk(
     cols.update(zip(_FINAL, res.final_state[:, : len(STATE_LABELS)].T))
     # the outcome (symquad.sim.outcomes) by the study's criterion; a flight succeeds when it is "ok"
     crit = study.success
-    stops = np.where(
-        res.status == "diverged", "theta_limit", np.where(res.status == "numerical_failure", "non_finite", "")
-    )
+    stops = _stops(res.status)
     cols["status"] = classify(
         stops,
         res.metrics["peak_attitude_error"],
@@ -161,6 +191,81 @@ def run_chunk(
     )
     cols["success"] = succeeded(cols["status"])
     return cols
+
+
+def _fly(study: Study, d: Any, model: Any, ctl: Any, gains: Any, *, backend: str, cache_dir: Any, threads: int):
+    """The chunk's flights on the batch path: the draws ``d`` flown by the study's controller with ``gains``."""
+    return simulate_batch(
+        model,
+        ctl,
+        d.x0,
+        study.t_final,
+        params=d.params,
+        controller_params=d.controller_params,
+        gains=gains,
+        disturbances=d.disturbances,
+        dt=study.dt,
+        backend=backend,
+        cache_dir=cache_dir,
+        threads=threads,
+        settle_tol=study.success.settle_tol,
+        sensors=d.sensors,
+        seed=0 if d.noise_seeds is None else d.noise_seeds.tolist(),
+    )
+
+
+def _stops(status: np.ndarray) -> np.ndarray:
+    """How each flight ended (:data:`~symquad.sim.outcomes.STOPS`) from its status."""
+    return np.where(status == "diverged", "theta_limit", np.where(status == "numerical_failure", "non_finite", ""))
+
+
+def _cascade_chunk(
+    study: Study, nominal: QuadParams, start: int, stop: int, *, backend: str, cache_dir: Any, threads: int
+) -> dict[str, np.ndarray]:
+    """:func:`run_chunk` of a cascade study: the batch, the tracking metrics, success."""
+    d = draw(study, nominal, start, stop)
+    model, ctl = _cascade_setup(study, nominal)
+    res = _fly(study, d, model, ctl, d.cascade_gains, backend=backend, cache_dir=cache_dir, threads=threads)
+    metrics = {m: np.asarray(res.metrics[m], dtype=float) for m in study_metrics(study)}
+    status, t_div, final = np.asarray(res.status), np.asarray(res.t_diverged), res.final_state
+    cols: dict[str, np.ndarray] = {"index": d.index}
+    cols.update(d.values)
+    cols.update(metrics)
+    cols["t_diverged"] = t_div
+    cols.update(zip(_FINAL, final[:, : len(STATE_LABELS)].T))
+    crit = study.success
+    # the flight's outcome without the attitude settling test (a flying cascade's attitude setpoint moves)
+    cols["tracked"] = crit.tracked(metrics["max_position_error"])
+    cols["status"] = classify(
+        _stops(status),
+        metrics["peak_attitude_error"],
+        metrics["settling_time"],
+        metrics["longest_saturation"],
+        settle_by=math.inf,
+        max_saturation=crit.max_saturation,
+    )
+    cols["success"] = succeeded(cols["status"]) & cols["tracked"]
+    return cols
+
+
+def _sample_cascade(
+    d: Draws, row: int, model: QuadModel, ctl: CascadeController, nominal: QuadParams
+) -> tuple[QuadModel, CascadeController]:
+    """The plant and the cascade of one drawn flight, as the batch flies it."""
+    design = nominal if d.controller_params is None else d.controller_params[row]
+    flight = ctl.replace(params=design) if design is not nominal else ctl
+    gains = d.cascade_gains[row] if d.cascade_gains is not None else flight.gains
+    if gains is not flight.gains:
+        flight = flight.replace(gains=gains)
+    plant = sample_params(nominal, {name: float(col[row]) for name, col in d.values.items()})
+    return model.with_params(plant), flight
+
+
+def _sensor_kw(d: Draws, row: int) -> dict[str, Any]:
+    """A flight's chain and noise seed (as the batch draws its noise: the same counter-based stream)."""
+    if d.sensors is None:
+        return {}
+    return {"sensors": d.sensors[row], "seed": int(d.noise_seeds[row]) if d.noise_seeds is not None else 0}
 
 
 #: Bytes a study holds per sample while it runs (its table, the drawn plants and the batch's buffers).
@@ -388,7 +493,10 @@ def summarize_study(result: StudyResult, worst: int = 10, level: float = 0.95) -
     Percentiles are order statistics (``numpy.percentile(..., method="inverted_cdf")``):
     each is the value of one sample, ``None`` in JSON when not finite (a settling time of a
     flight that never settled). The worst samples are the failures first, then by peak
-    attitude error.
+    attitude error (a cascade study's: by largest position error). A cascade study's summary
+    also holds ``"tracking"``: the bound ``max_tracking_error`` [m] and how many flights stayed
+    within it; its ``"study"`` the controller, the nominal ``[cascade]`` table, the reference
+    (:func:`~symquad.sim.runner.describe_reference`) and the outer ratio.
 
     Parameters
     ----------
@@ -407,8 +515,10 @@ def summarize_study(result: StudyResult, worst: int = 10, level: float = 0.95) -
     ok = np.asarray(cols["success"], dtype=bool)
     k = int(ok.sum())
     lo, hi = binomial_ci(k, n, level)
+    s = result.study
+    cascade = s.controller == "cascade"
     metrics = {}
-    for name in METRICS:
+    for name in study_metrics(s):
         v = np.asarray(cols[name], dtype=float)
         pct = np.percentile(v, PERCENTILES, method="inverted_cdf")
         finite = v[np.isfinite(v)]
@@ -418,9 +528,40 @@ def summarize_study(result: StudyResult, worst: int = 10, level: float = 0.95) -
             "mean_of_finite": _json_number(finite.mean()) if len(finite) else None,
             **{f"p{q:g}": _json_number(x) for q, x in zip(PERCENTILES, pct)},
         }
-    order = sorted(range(n), key=lambda i: (bool(ok[i]), -float(cols["peak_attitude_error"][i]), i))[:worst]
+    rank = np.asarray(cols["max_position_error" if cascade else "peak_attitude_error"], dtype=float)
+    rank = np.where(np.isnan(rank), np.inf, rank)
+    order = sorted(range(n), key=lambda i: (bool(ok[i]), -float(rank[i]), i))[:worst]
     worst_rows = [{c: _jsonable(cols[c][i]) for c in result.units} for i in order]
-    s = result.study
+    success = (
+        {"max_tracking_error": s.success.max_tracking_error, "max_saturation": s.success.max_saturation}
+        if cascade
+        else {
+            "settle_tol_deg": math.degrees(s.success.settle_tol),
+            "settle_by": s.success.settle_by,
+            "max_saturation": s.success.max_saturation,
+        }
+    )
+    controller: dict[str, Any] = (
+        {
+            "controller": "cascade",
+            "cascade": s.cascade_gains(result.params).to_dict(),
+            "reference": describe_reference(s.trajectory, s.x0),
+            "outer_ratio": s.outer_ratio,
+        }
+        if cascade
+        else {"antiwindup": s.antiwindup, "gains": list(s.gains)}
+    )
+    tracking = {}
+    if cascade:
+        tracked = int(np.sum(np.asarray(cols["tracked"], dtype=bool)))
+        tracking = {
+            "tracking": {
+                "max_tracking_error": s.success.max_tracking_error,
+                "unit": "m",
+                "tracked": tracked,
+                "off_track": n - tracked,
+            }
+        }
     return {
         "samples": n,
         "seed": s.seed,
@@ -430,15 +571,10 @@ def summarize_study(result: StudyResult, worst: int = 10, level: float = 0.95) -
             "t_final": s.t_final,
             "period": s.period,
             "dt": s.dt,
-            "antiwindup": s.antiwindup,
-            "gains": list(s.gains),
+            **controller,
             "design": s.design,
             "x0": list(s.x0),
-            "success": {
-                "settle_tol_deg": math.degrees(s.success.settle_tol),
-                "settle_by": s.success.settle_by,
-                "max_saturation": s.success.max_saturation,
-            },
+            "success": success,
             **({} if s.sensors is None else {"sensors": s.sensors.to_dict()}),
         },
         "success": {
@@ -450,6 +586,7 @@ def summarize_study(result: StudyResult, worst: int = 10, level: float = 0.95) -
         },
         "diverged": int(np.sum(np.asarray(cols["status"]) == "diverged")),
         "outcomes": {o: int(np.sum(np.asarray(cols["status"]) == o)) for o in OUTCOMES},
+        **tracking,
         "metrics": metrics,
         "worst": worst_rows,
         "columns": dict(result.units),
@@ -515,6 +652,8 @@ def resimulate(result: StudyResult, index: int, *, backend: str = "auto", cache_
     """
     s, nominal = result.study, result.params
     index = as_int("index", index, minimum=0, maximum=s.samples - 1)
+    if s.controller == "cascade":
+        return _resimulate_cascade(s, nominal, index, backend, cache_dir)
     if s.sensors is not None:
         raise ParameterError(
             "resimulate flies a sample with simulate, which takes no sensor chain yet: "
@@ -553,4 +692,26 @@ def resimulate(result: StudyResult, index: int, *, backend: str = "auto", cache_
             backend=backend,
             cache_dir=cache_dir,
             meta={"scenario": f"study sample {index}", "seed": s.seed, "sample": index},
+        )
+
+
+def _resimulate_cascade(s: Study, nominal: QuadParams, index: int, backend: str, cache_dir: Any) -> SimResult:
+    """A cascade study's sample flown again: its drawn plant, gains and design, its disturbance, its reference."""
+    d = draw(s, nominal, index, index + 1)
+    model, ctl = _cascade_setup(s, nominal)
+    plant, flight = _sample_cascade(d, 0, model, ctl, nominal)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # a diverging flight says so in its status
+        return simulate(
+            plant,
+            flight,
+            d.x0[0],
+            s.t_final,
+            dt=s.dt,
+            force=d.disturbances[0, :3],
+            torque=d.disturbances[0, 3:],
+            backend=backend,
+            cache_dir=cache_dir,
+            mission=s.mission,
+            meta={"scenario": f"study sample {index}", "seed": s.seed, "sample": index},
+            **_sensor_kw(d, 0),
         )

@@ -49,6 +49,37 @@ A flight succeeds (:class:`Criterion`) when it does not diverge, its attitude er
 within ``settle_tol`` by ``settle_by`` seconds and no motor stays saturated for longer than
 ``max_saturation`` seconds at a stretch.
 
+**The cascade** (:mod:`symquad.control.cascade`): ``controller = "cascade"`` flies the whole
+flight controller instead of the paper's attitude PID (``"pid"``, the default). The cascade
+is chosen by that key alone: a ``[cascade]`` table, a reference or ``outer_ratio`` without it is
+an error naming the key (as ``symquad simulate`` refuses the cascade's options with
+``--controller pid``), and so are the PID's ``gains`` and ``antiwindup`` with it. Its parts:
+
+* ``[cascade]``: gains and limits over :func:`~symquad.control.cascade.default_cascade` of the
+  nominal parameter set and the period (:func:`~symquad.control.cascade.cascade_from_table`; a
+  paired gain ``vel_p = {z = 2.5}`` replaces only the keys it names);
+* the reference, at most one of a ``[mission]`` table
+  (:func:`~symquad.control.missions.mission_from_table`: ``speed``, ``acceptance_radius``,
+  ``[[mission.waypoints]]``; flown as its minimum-snap trajectory), ``trajectory =
+  "circle:radius=R,speed=V"`` or ``"figure8:size=S,speed=V"``
+  (:func:`~symquad.control.missions.trajectory_from_spec`) and ``hold = [x, y, z]`` [m]; none:
+  each flight holds its start position and heading. Without ``x0`` a flight starts at rest,
+  level, at the reference's start (position and heading; 10 m above the origin without one);
+* ``outer_ratio``: the outer loops run every ``outer_ratio`` periods (1);
+* the **cascade's gains as spreads** (:data:`CASCADE_QUANTITIES`): each paired field of
+  :class:`~symquad.control.cascade.CascadeGains` by its key, ``pos_p.xy``, ``vel_p.z``,
+  ``rate_p.roll_pitch``, ``rate_max.yaw``, ... (nominal: the study's gains; a proportional gain
+  or a limit clipped at a thousandth of its nominal value, the others at zero). In TOML
+  ``vel_p.xy = "uniform:20%"`` (a dotted key) and ``vel_p = {xy = "uniform:20%"}`` are the same
+  spread. Wind is ``Fx Fy Fz``; a payload is a spread ``mass`` with ``design = "nominal"`` (the
+  controller keeps the nominal mass). With ``design = "plant"`` each flight's cascade is built
+  for its drawn plant (mass, drag, inertia, allocation, rotor limit) with the study's gains;
+* **success**: the flight does not diverge (nor fail numerically, nor leave the attitude
+  envelope), no motor stays saturated longer than ``max_saturation``, and its largest distance
+  to the reference position stays within ``max_tracking_error`` [m] (``[success]
+  max_tracking_error``, :data:`DEFAULT_MAX_TRACKING_ERROR` by default); the attitude settling
+  criterion (``settle_tol_deg``, ``settle_by``) is the PID's and is refused for the cascade.
+
 A study is written as TOML (:func:`load_study`) or as ``--vary NAME=SPEC`` options
 (:func:`parse_spread`)::
 
@@ -71,10 +102,31 @@ A study is written as TOML (:func:`load_study`) or as ``--vary NAME=SPEC`` optio
     settle_tol_deg = 1.0
     settle_by = 10.0        # s
     max_saturation = 0.5    # s
+
+and a cascade study flying a circle in a wind with spread velocity gains::
+
+    controller = "cascade"
+    samples = 500
+    t_final = 20.0
+    trajectory = "circle:radius=2,speed=1"
+
+    [cascade]
+    vel_p = {xy = 1.5}
+
+    [vary]
+    Fx = "normal:0.2"       # N
+    mass = "uniform:10%"
+    vel_p.xy = "uniform:20%"
+    pos_p.z = "normal:10%"
+
+    [success]
+    max_tracking_error = 0.5    # m
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
 import os
 import warnings
@@ -88,11 +140,21 @@ import numpy as np
 from .._checks import as_bool, as_choice, as_float, as_int, as_nonnegative, as_positive, as_vector
 from .._limits import MAX_SAMPLES, check_count
 from .._userfile import read_toml
+from ..control.cascade import MAX_OUTER_RATIO, CascadeGains, cascade_from_table, default_cascade
+from ..control.missions import (
+    HoldPoint,
+    MinimumSnap,
+    Trajectory,
+    WaypointMission,
+    mission_from_table,
+    trajectory_from_spec,
+)
 from ..control.noise_stream import sample_seeds
 from ..control.pid import ANTIWINDUP, DEFAULT_ANTIWINDUP, DEFAULT_PERIOD, PAPER_GAINS
 from ..control.sensors import SensorChain, sensor_chain_from_table
 from ..errors import ParameterError
 from ..loop.step import DISTURBANCE_LABELS, DISTURBANCE_UNITS
+from ..model import presets
 from ..model.equations import N_STATES, STATE_LABELS, STATE_UNITS, level_state
 from ..model.params import PARAM_LAYOUT, QuadParams, RotorLayout
 from ..sim.runner import DEFAULT_THETA_LIMIT
@@ -115,6 +177,9 @@ __all__ = [
     "sample_values",
     "check_spreads",
     "MAX_DRAWN",
+    "CASCADE_QUANTITIES",
+    "STUDY_CONTROLLERS",
+    "DEFAULT_MAX_TRACKING_ERROR",
 ]
 
 _PLANT: tuple[str, ...] = ("mass", "Ixx", "Iyy", "Izz", "k", "b", "kd", "w_max", "arm_length")
@@ -131,18 +196,39 @@ SENSOR_QUANTITIES: tuple[str, ...] = (
     "tau_cf",
 )
 _SENSOR_UNITS = ("Hz", "rad/s/sqrt(Hz)", "rad/s^2/sqrt(Hz)", "m/s^2/sqrt(Hz)", "rad/sqrt(Hz)", "s")
+#: ``quantity -> (field, key)`` of the cascade's paired gains and limits (``"vel_p.xy" -> ("vel_p", "xy")``).
+_CASCADE_PAIRS: dict[str, tuple[str, str]] = {
+    f"{f.name}.{k}": (f.name, k) for f in dataclasses.fields(CascadeGains) for k in f.metadata["keys"]
+}
+_CASCADE_META = {f.name: f.metadata for f in dataclasses.fields(CascadeGains) if f.metadata["keys"]}
+#: The cascade's paired gains and limits a study can spread (``controller = "cascade"``), drawn after all others,
+#: in the declaration order of :class:`~symquad.control.cascade.CascadeGains`.
+CASCADE_QUANTITIES: tuple[str, ...] = tuple(_CASCADE_PAIRS)
+_CASCADE_UNITS = tuple(_CASCADE_META[f]["unit"] for f, _ in _CASCADE_PAIRS.values())
 #: Every quantity a study can spread, in the order samples draw them.
-QUANTITIES: tuple[str, ...] = _PLANT + _STATE0 + DISTURBANCE_LABELS + _GAINS + SENSOR_QUANTITIES
+QUANTITIES: tuple[str, ...] = _PLANT + _STATE0 + DISTURBANCE_LABELS + _GAINS + SENSOR_QUANTITIES + CASCADE_QUANTITIES
 #: The unit of each quantity (absolute widths and choice values are in it).
 QUANTITY_UNITS: dict[str, str] = dict(
-    zip(QUANTITIES, _PLANT_UNITS + STATE_UNITS + DISTURBANCE_UNITS + ("1/s", "1/s^2", "1/s^3") + _SENSOR_UNITS)
+    zip(
+        QUANTITIES,
+        _PLANT_UNITS + STATE_UNITS + DISTURBANCE_UNITS + ("1/s", "1/s^2", "1/s^3") + _SENSOR_UNITS + _CASCADE_UNITS,
+        strict=True,
+    )
 )
+#: The controllers a study flies: the paper's attitude PID or the cascade.
+STUDY_CONTROLLERS: tuple[str, ...] = ("pid", "cascade")
+#: A cascade flight's largest distance to its reference position [m] for it to succeed, unless the study says.
+DEFAULT_MAX_TRACKING_ERROR = 1.0
 #: Distribution kinds of a :class:`Spread`.
 DISTRIBUTIONS: tuple[str, ...] = ("uniform", "normal", "choice")
 #: Whom the controller is designed for.
 DESIGNS: tuple[str, ...] = ("nominal", "plant")
-_POSITIVE = {"mass", "Ixx", "Iyy", "Izz", "k", "b", "w_max", "arm_length", "gyro_cutoff", "tau_cf"}
-_NONNEGATIVE = {"kd", *_GAINS, "gyro_noise", "gyro_bias_walk", "accel_noise", "heading_noise"}
+_POSITIVE = {"mass", "Ixx", "Iyy", "Izz", "k", "b", "w_max", "arm_length", "gyro_cutoff", "tau_cf"} | {
+    q for q, (f, _) in _CASCADE_PAIRS.items() if _CASCADE_META[f]["positive"]
+}
+_NONNEGATIVE = {"kd", *_GAINS, "gyro_noise", "gyro_bias_walk", "accel_noise", "heading_noise"} | {
+    q for q, (f, _) in _CASCADE_PAIRS.items() if not _CASCADE_META[f]["positive"]
+}
 _TOP_KEYS = {
     "samples",
     "seed",
@@ -158,7 +244,16 @@ _TOP_KEYS = {
     "vary",
     "success",
     "sensors",
+    "controller",
+    "cascade",
+    "mission",
+    "trajectory",
+    "hold",
+    "outer_ratio",
 }
+#: Keys that belong to the cascade (refused with ``controller = "pid"``) and to the PID (refused with the cascade).
+_CASCADE_KEYS = ("cascade", "mission", "trajectory", "hold", "outer_ratio")
+_PID_KEYS = ("gains", "antiwindup")
 
 
 @dataclass(frozen=True)
@@ -327,22 +422,26 @@ class Criterion:
         Latest settling time [s].
     max_saturation : float
         Longest stretch a motor command may stay clamped [s].
+    max_tracking_error : float
+        Largest distance to the reference position [m] of a cascade flight (unused by the PID's).
 
     Examples
     --------
     >>> c = Criterion()
-    >>> round(math.degrees(c.settle_tol), 6), c.settle_by, c.max_saturation
-    (1.0, 10.0, 0.5)
+    >>> round(math.degrees(c.settle_tol), 6), c.settle_by, c.max_saturation, c.max_tracking_error
+    (1.0, 10.0, 0.5, 1.0)
     """
 
     settle_tol: float = math.radians(1.0)
     settle_by: float = 10.0
     max_saturation: float = 0.5
+    max_tracking_error: float = DEFAULT_MAX_TRACKING_ERROR
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "settle_tol", as_positive("settle_tol", self.settle_tol, "rad"))
         object.__setattr__(self, "settle_by", as_nonnegative("settle_by", self.settle_by, "s"))
         object.__setattr__(self, "max_saturation", as_nonnegative("max_saturation", self.max_saturation, "s"))
+        object.__setattr__(self, "max_tracking_error", as_positive("max_tracking_error", self.max_tracking_error, "m"))
 
     def success(self, status: np.ndarray, metrics: Mapping[str, np.ndarray]) -> np.ndarray:
         """The success of each flight from its status and :data:`~symquad.sim.batch.METRICS`."""
@@ -352,9 +451,58 @@ class Criterion:
             & (np.asarray(metrics["longest_saturation"]) <= self.max_saturation)
         )
 
+    def tracked(self, max_position_error: Any) -> np.ndarray:
+        """Whether each cascade flight stayed within :attr:`max_tracking_error` of its reference
+        (a NaN error, a flight that failed numerically, did not).
 
-def _level_hover() -> tuple[float, ...]:
-    return tuple(float(v) for v in level_state())
+        Examples
+        --------
+        >>> Criterion(max_tracking_error=0.5).tracked([0.2, 0.7, float("nan")]).tolist()
+        [True, False, False]
+        """
+        return np.asarray(max_position_error, dtype=float) <= self.max_tracking_error
+
+
+def _freeze(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return tuple((k, _freeze(v)) for k, v in value.items())
+    return value
+
+
+def _freeze_cascade(table: Any, period: float) -> tuple | None:
+    """A ``[cascade]`` table (a dict, a CascadeGains, or the frozen form) checked and frozen (hashable, comparable).
+
+    Its keys and values are checked by :func:`~symquad.control.cascade.cascade_from_table` over the
+    defaults of a stand-in plant (the limits between fields do not depend on the plant).
+    """
+    if table is None:
+        return None
+    if isinstance(table, CascadeGains):
+        table = table.to_dict()
+    elif isinstance(table, tuple):
+        table = _thaw_cascade(table)
+    if not isinstance(table, Mapping):
+        raise ParameterError(f"cascade must be a [cascade] table of gains and limits, got {table!r}")
+    plain = {k: dict(v) if isinstance(v, Mapping) else v for k, v in table.items()}
+    cascade_from_table(plain, default_cascade(presets.gibiansky(), period))
+    return _freeze(plain)
+
+
+def _thaw_cascade(frozen: tuple | None) -> dict[str, Any] | None:
+    if frozen is None:
+        return None
+    return {k: dict(v) if isinstance(v, tuple) else v for k, v in frozen}
+
+
+@functools.lru_cache(maxsize=32)
+def _cascade_gains(frozen: tuple | None, nominal: QuadParams, period: float) -> CascadeGains:
+    base = default_cascade(nominal, period)
+    return base if frozen is None else cascade_from_table(_thaw_cascade(frozen), base)
+
+
+@functools.lru_cache(maxsize=32)
+def _mission_trajectory(mission: WaypointMission) -> MinimumSnap:
+    return mission.trajectory()
 
 
 @dataclass(frozen=True)
@@ -381,10 +529,25 @@ class Study:
     design : str
         ``"nominal"`` or ``"plant"`` (see the module docstring).
     x0 : tuple of 12 floats
-        Nominal initial state.
+        Nominal initial state (given as None: level hover at rest, at the cascade's reference start
+        (position and heading) or 10 m above the origin).
     success : Criterion
     sensors : SensorChain or None
         The sensor chain every flight flies with (None: the idealised loop).
+    controller : str
+        One of :data:`STUDY_CONTROLLERS`: ``"pid"`` (the paper's attitude PID) or ``"cascade"``.
+    cascade : dict or CascadeGains or None
+        The cascade's ``[cascade]`` table over :func:`~symquad.control.cascade.default_cascade` of the
+        nominal parameters and the period (None: the defaults); kept as a frozen table (see
+        :attr:`cascade_table`, :meth:`cascade_gains`).
+    reference : Trajectory or None
+        What the cascade flies (:class:`~symquad.control.missions.HoldPoint`,
+        :class:`~symquad.control.missions.Circle`, :class:`~symquad.control.missions.FigureEight`);
+        None: each flight holds its start (or the ``mission``'s trajectory).
+    mission : WaypointMission or None
+        A waypoint mission the cascade flies as its minimum-snap trajectory (instead of ``reference``).
+    outer_ratio : int
+        The cascade's outer loops run every ``outer_ratio`` controller periods.
     """
 
     spreads: tuple[Spread, ...] = ()
@@ -396,11 +559,17 @@ class Study:
     antiwindup: str = DEFAULT_ANTIWINDUP
     gains: tuple[float, float, float] = (PAPER_GAINS.kd, PAPER_GAINS.kp, PAPER_GAINS.ki)
     design: str = "nominal"
-    x0: tuple[float, ...] = field(default_factory=_level_hover)
+    x0: Any = None  # tuple of 12 floats once built (None: the default start, resolved in __post_init__)
     success: Criterion = field(default_factory=Criterion)
     sensors: SensorChain | None = None
+    controller: str = "pid"
+    cascade: Any = None
+    reference: Trajectory | None = None
+    mission: WaypointMission | None = None
+    outer_ratio: int = 1
 
     def __post_init__(self) -> None:
+        self._check_controller()
         spreads = tuple(self.spreads)
         if not all(isinstance(s, Spread) for s in spreads):
             raise ParameterError("spreads must be Spread objects")
@@ -422,7 +591,8 @@ class Study:
             raise ParameterError(f"gains must be >= 0, got {g.tolist()}")
         object.__setattr__(self, "gains", tuple(float(v) for v in g))
         as_choice("design", self.design, DESIGNS)
-        object.__setattr__(self, "x0", tuple(float(v) for v in as_vector("x0", self.x0, N_STATES)))
+        x0 = self._start() if self.x0 is None else self.x0
+        object.__setattr__(self, "x0", tuple(float(v) for v in as_vector("x0", x0, N_STATES)))
         if not isinstance(self.success, Criterion):
             raise ParameterError(f"success must be a Criterion, got {type(self.success).__name__}")
         if self.sensors is not None:
@@ -436,6 +606,81 @@ class Study:
             )
         if "gyro_cutoff" in drawn_sensors and self.sensors is not None and self.sensors.gyro_cutoff is None:
             raise ParameterError("a spread of gyro_cutoff needs a chain with a low-pass (gyro_cutoff in [sensors])")
+        drawn_cascade = [n for n in names if n in _CASCADE_PAIRS]
+        if drawn_cascade and self.controller != "cascade":
+            raise ParameterError(
+                f'spreads of {", ".join(drawn_cascade)} are the cascade\'s gains: they need controller = "cascade"'
+            )
+        drawn_pid = [n for n in names if n in _GAINS]
+        if drawn_pid and self.controller == "cascade":
+            raise ParameterError(
+                f"spreads of {', '.join(drawn_pid)} are the PID's gains; a cascade study spreads the cascade's "
+                "(CASCADE_QUANTITIES: pos_p.xy, vel_p.z, rate_p.roll_pitch, ...)"
+            )
+
+    def _check_controller(self) -> None:
+        """The controller and its parts: the cascade's only with ``controller = "cascade"``."""
+        as_choice("controller", self.controller, STUDY_CONTROLLERS)
+        ratio = as_int("outer_ratio", self.outer_ratio, minimum=1)
+        object.__setattr__(self, "outer_ratio", ratio)
+        if self.controller != "cascade":
+            given = [
+                n
+                for n, v in (("cascade", self.cascade), ("reference", self.reference), ("mission", self.mission))
+                if v is not None
+            ] + (["outer_ratio"] if ratio != 1 else [])
+            if given:
+                raise ParameterError(f'{given[0]} belongs to the cascade: give controller = "cascade" with it')
+            return
+        if self.reference is not None and not isinstance(self.reference, Trajectory):
+            raise ParameterError(
+                "reference must be a trajectory of symquad.control.missions (HoldPoint, Circle, FigureEight) "
+                f"or None, got {type(self.reference).__name__}"
+            )
+        if self.mission is not None:
+            if not isinstance(self.mission, WaypointMission):
+                raise ParameterError(f"mission must be a WaypointMission or None, got {type(self.mission).__name__}")
+            if self.reference is not None:
+                raise ParameterError("give a reference or a mission (flown as its trajectory), not both")
+        object.__setattr__(self, "cascade", _freeze_cascade(self.cascade, self.period))
+        if ratio > MAX_OUTER_RATIO:
+            raise ParameterError(f"outer_ratio must be at most {MAX_OUTER_RATIO}, got {ratio}")
+
+    def _start(self) -> tuple[float, ...]:
+        """The default start: level hover at rest at the reference's start (10 m above the origin without one)."""
+        x0 = level_state()
+        traj = self.trajectory
+        if traj is not None:
+            s0 = traj.sample(0.0)
+            x0[0:3] = s0["position"][0]
+            x0[STATE_LABELS.index("psi")] = float(s0["yaw"][0])
+        return tuple(float(v) for v in x0)
+
+    @property
+    def trajectory(self) -> Trajectory | None:
+        """What the cascade flies: the mission's minimum-snap trajectory, the reference, or None (hold the start)."""
+        if self.mission is not None:
+            return _mission_trajectory(self.mission)
+        return self.reference
+
+    @property
+    def cascade_table(self) -> dict[str, Any] | None:
+        """The ``[cascade]`` table of a cascade study (None: the defaults, or a PID study)."""
+        return _thaw_cascade(self.cascade)
+
+    def cascade_gains(self, nominal: QuadParams) -> CascadeGains:
+        """The nominal cascade gains: :func:`~symquad.control.cascade.default_cascade` of ``nominal`` and the
+        period, updated by :attr:`cascade_table`.
+
+        Examples
+        --------
+        >>> s = Study(controller="cascade", cascade={"vel_p": {"z": 2.5}})
+        >>> s.cascade_gains(presets.gibiansky()).vel_p.z
+        2.5
+        """
+        if not isinstance(nominal, QuadParams):
+            raise ParameterError(f"nominal must be a QuadParams, got {type(nominal).__name__}")
+        return _cascade_gains(self.cascade, nominal, self.period)
 
     @property
     def controller_dt(self) -> float:
@@ -512,9 +757,14 @@ def study_from_dict(data: Mapping[str, Any], base: Study | None = None) -> Study
     for name in vary:
         if not isinstance(name, str):
             raise ParameterError(f"vary: a quantity's name must be a string, got {name!r}")
-    spreads += [_spread(name, spec) for name, spec in vary.items()]
+    for name, spec in vary.items():
+        if name in _CASCADE_META:  # vel_p.xy = ... (a dotted key) or vel_p = {xy = ...}: spreads by the pair's keys
+            spreads += _cascade_spreads(name, spec)
+        else:
+            spreads.append(_spread(name, spec))
     keys = ("samples", "seed", "t_final", "period", "controller_dt", "dt", "antiwindup", "design")
     changes = _period_change({k: data[k] for k in keys if k in data}, "study key")
+    changes.update(_controller_changes(data, study))
     if "gains" in data:
         changes["gains"] = tuple(as_vector("gains", data["gains"], 3))
     if "x0" in data:
@@ -523,10 +773,14 @@ def study_from_dict(data: Mapping[str, Any], base: Study | None = None) -> Study
         changes["sensors"] = sensor_chain_from_table(data["sensors"])
     if "success" in data:
         s = data["success"]
-        allowed = {"settle_tol_deg", "settle_by", "max_saturation"}
+        cascade = changes.get("controller", study.controller) == "cascade"
+        allowed = {"max_tracking_error", "max_saturation"}
+        if not cascade:
+            allowed = {"settle_tol_deg", "settle_by", "max_saturation"}
         if not isinstance(s, Mapping) or set(s) - allowed:
             shown = sorted(map(str, s)) if isinstance(s, Mapping) else type(s).__name__
-            raise ParameterError(f"success must be a table with keys {', '.join(sorted(allowed))}, got {shown}")
+            judged = " (a cascade flight is judged by its tracking error)" if cascade else ""
+            raise ParameterError(f"success must be a table with keys {', '.join(sorted(allowed))}{judged}, got {shown}")
         crit = study.success
         changes["success"] = Criterion(
             math.radians(as_positive("settle_tol_deg", s["settle_tol_deg"], "deg"))
@@ -534,8 +788,68 @@ def study_from_dict(data: Mapping[str, Any], base: Study | None = None) -> Study
             else crit.settle_tol,
             s.get("settle_by", crit.settle_by),
             s.get("max_saturation", crit.max_saturation),
+            as_positive("max_tracking_error", s["max_tracking_error"], "m")
+            if "max_tracking_error" in s
+            else crit.max_tracking_error,
         )
     return replace(study, **changes).with_spreads(spreads)
+
+
+def _cascade_spreads(name: str, spec: Any) -> list[Spread]:
+    """The spreads of a cascade pair written as a table: ``vel_p = {xy = SPEC, z = SPEC}``."""
+    keys = _CASCADE_META[name]["keys"]
+    if not isinstance(spec, Mapping):
+        raise ParameterError(
+            f"vary: {name} is a pair of the cascade ({', '.join(keys)}): spread {name}.{keys[0]} = SPEC, "
+            f"or {name} = {{{keys[0]} = SPEC}}, got {spec!r}"
+        )
+    for key in spec:
+        if key not in keys:
+            raise ParameterError(f"vary: unknown quantity '{name}.{key}'; {name} has {', '.join(keys)}")
+    return [_spread(f"{name}.{key}", sub) for key, sub in spec.items()]
+
+
+def _controller_changes(data: Mapping[str, Any], study: Study) -> dict[str, Any]:
+    """The study's controller and the cascade's parts from a study table (see the module docstring)."""
+    out: dict[str, Any] = {}
+    if "controller" in data:
+        out["controller"] = as_choice("controller", data["controller"], STUDY_CONTROLLERS)
+    controller = out.get("controller", study.controller)
+    if controller != "cascade":
+        for key in _CASCADE_KEYS:
+            if key in data:
+                raise ParameterError(f'{key} belongs to the cascade: give controller = "cascade" with it')
+        return out
+    for key in _PID_KEYS:
+        if key in data:
+            raise ParameterError(
+                f"{key} belongs to the attitude PID; a cascade study takes its gains from a [cascade] table"
+            )
+    refs = [k for k in ("mission", "trajectory", "hold") if k in data]
+    if len(refs) > 1:
+        raise ParameterError(f"give at most one reference of mission, trajectory and hold, got {', '.join(refs)}")
+    if "cascade" in data:
+        if not isinstance(data["cascade"], Mapping):
+            raise ParameterError(f"[cascade] must be a table of gains and limits, got {data['cascade']!r}")
+        out["cascade"] = _freeze_cascade(dict(data["cascade"]), data.get("period", study.period))
+    if "outer_ratio" in data:
+        out["outer_ratio"] = as_int("outer_ratio", data["outer_ratio"], minimum=1)
+    if refs:
+        out["reference"], out["mission"] = None, None
+        key = refs[0]
+        if key == "mission":
+            table = data["mission"]
+            out["mission"] = mission_from_table(dict(table) if isinstance(table, Mapping) else table, where="[mission]")
+        elif key == "trajectory":
+            try:
+                out["reference"] = trajectory_from_spec(data["trajectory"])
+            except ParameterError as exc:
+                raise ParameterError(f"trajectory: {exc}") from None
+        else:
+            out["reference"] = HoldPoint(tuple(as_vector("hold", data["hold"], 3, "m")))
+    if "x0" not in data and (refs or "controller" in data):
+        out["x0"] = None  # at rest at the reference's start
+    return out
 
 
 def load_study(path: str | os.PathLike, base: Study | None = None) -> Study:
@@ -579,6 +893,9 @@ class Draws:
         Each flight's chain (None: the idealised loop).
     noise_seeds : numpy.ndarray (m,) of uint64 or None
         Each flight's noise seed (with a chain).
+    cascade_gains : list of CascadeGains or None
+        Each flight's cascade gains (a cascade study): the study's, with the drawn
+        :data:`CASCADE_QUANTITIES`.
     """
 
     index: np.ndarray
@@ -590,6 +907,7 @@ class Draws:
     disturbances: np.ndarray
     sensors: list[SensorChain] | None = None
     noise_seeds: np.ndarray | None = None
+    cascade_gains: list[CascadeGains] | None = None
 
 
 def _nominal(nominal: QuadParams, study: Study) -> dict[str, float]:
@@ -602,6 +920,28 @@ def _nominal(nominal: QuadParams, study: Study) -> dict[str, float]:
     chain = study.sensors
     if chain is not None:
         out.update({n: float(getattr(chain, n) or 0.0) for n in SENSOR_QUANTITIES})
+    if study.controller == "cascade":
+        gains = study.cascade_gains(nominal)
+        out.update({q: float(getattr(getattr(gains, f), k)) for q, (f, k) in _CASCADE_PAIRS.items()})
+    return out
+
+
+def _flight_gains(
+    base: CascadeGains, v: dict[str, np.ndarray], drawn: tuple[str, ...], rows: int
+) -> list[CascadeGains]:
+    """Each flight's cascade gains: ``base`` with the drawn pairs' values (one object when none is drawn)."""
+    names = [q for q in drawn if q in _CASCADE_PAIRS]
+    if not names:
+        return [base] * rows
+    fields: dict[str, list[str]] = {}
+    for q in names:
+        f, k = _CASCADE_PAIRS[q]
+        fields.setdefault(f, []).append(k)
+    out = []
+    pairs = {f: dict(zip(_CASCADE_META[f]["keys"], getattr(base, f), strict=True)) for f in fields}
+    for r in range(rows):
+        changes = {f: {**pairs[f], **{k: float(v[f"{f}.{k}"][r]) for k in ks}} for f, ks in fields.items()}
+        out.append(base.replace(**changes))
     return out
 
 
@@ -761,7 +1101,10 @@ def draw(study: Study, nominal: QuadParams, start: int = 0, stop: int | None = N
         sens = [n for n in SENSOR_QUANTITIES if n in values]
         chains = [base.replace(**{n: float(v[n][r]) for n in sens}) if sens else base for r in range(len(index))]
     seeds = None if study.sensors is None else sample_seeds(study.seed, index)
-    return Draws(index, values, x0, p, ctl_params, gains, dist, chains, seeds)
+    cascade = None
+    if study.controller == "cascade":
+        cascade = _flight_gains(study.cascade_gains(nominal), v, study.drawn, len(index))
+    return Draws(index, values, x0, p, ctl_params, gains, dist, chains, seeds, cascade)
 
 
 def sample_values(study: Study, nominal: QuadParams, index: int) -> dict[str, float]:

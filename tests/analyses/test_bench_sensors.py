@@ -33,3 +33,12 @@ def test_the_chain_costs_more_per_period_than_the_true_state(bench):
     assert ins["chain"] > ins["today"] > 100  # a period is hundreds of instructions at least; filters add
     assert list(ins["counts"]) == list(bench.CHAINS)
     assert ins["ratio"] == pytest.approx(ins["chain"] / ins["today"])
+
+
+def test_counts_only_prints_the_counts_and_writes_nothing(bench, tmp_path, capsys):
+    if bench.valgrind() is None:
+        pytest.skip("valgrind is not installed")
+    assert bench.main(["--out", str(tmp_path / "out"), "--chunk", "20", "--counts-only"]) == 0
+    printed = capsys.readouterr().out
+    assert "full chain:" in printed and "today's loop (true state): " in printed
+    assert not (tmp_path / "out").exists()

@@ -84,7 +84,7 @@ def test_noisy_nonlinear_flight_matches_the_lyapunov_rms(model, analysis):
     xa = np.concatenate([op.x, np.zeros(4), sensor_rest_state(model, op, CHAIN, PERIOD)])
     r = np.tile(ctl.setpoints([0.0], z0=10.0)[0][:, None], chunk)
     d = np.zeros((6, chunk))
-    c = np.concatenate([ctl.vector(), CHAIN.vector()])
+    c = np.concatenate([ctl.vector(), CHAIN.vector(PERIOD)])
     noise = CHAIN.noise_sequence(chunk * n_chunks, PERIOD, seed=5)
     ws, angles = [], []
     for i in range(n_chunks):
@@ -138,5 +138,7 @@ def test_noise_free_chain_has_zero_rms_and_bad_input_is_refused(model):
     with pytest.raises(ParameterError, match="sensors must be a SensorChain"):
         noise_analysis(model, ctl, None)
     with pytest.raises(ParameterError, match="no stationary noise response"):
-        noise_analysis(model, ctl, SensorChain(estimator="complementary", accel_noise=0.05, gyro_noise=1e-3))
+        noise_analysis(
+            model, ctl, SensorChain(estimator="complementary", tau_cf=0.2, accel_noise=0.05, gyro_noise=1e-3)
+        )
     assert N_NOISE == 7

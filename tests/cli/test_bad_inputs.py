@@ -136,6 +136,19 @@ FILES: dict[str, object] = {
     "params_mass.toml": _GOOD_PARAMS.replace("mass = ", "mass = -", 1),
     "params_digits.toml": "mass = " + "9" * 5000 + "\n",
     "params_not_toml.toml": "mass = = 1\n",
+    "params_cascade_bad.toml": _GOOD_PARAMS + "\n[cascade]\nvel_q = 1.0\n",
+    "params_cascade.toml": _GOOD_PARAMS + "\n[cascade]\ntilt_max = 0.5\n",
+    # ---- cascade gains and mission files
+    "cascade_top_level.toml": "tilt_max = 0.5\n",
+    "cascade_unknown.toml": "[cascade]\nvel_q = 1.0\n",
+    "cascade_pair_key.toml": "[cascade]\nvel_p = {zz = 1.0}\n",
+    "cascade_negative.toml": "[cascade]\npos_p = {xy = -1.0}\n",
+    "cascade_thrust.toml": "[cascade]\nthrust_min = 0.95\n",
+    "mission_one.toml": "speed = 1.0\nacceptance_radius = 0.5\n[[waypoints]]\nposition = [0, 0, 10]\n",
+    "mission_no_speed.toml": "acceptance_radius = 0.5\n[[waypoints]]\nposition = [0, 0, 10]\n",
+    "mission_position.toml": (
+        "speed = 1.0\nacceptance_radius = 0.5\n[[waypoints]]\nposition = [0, 0]\n[[waypoints]]\nposition = [1, 0, 10]\n"
+    ),
     # ---- other
     "a_file": "not a folder\n",
 }
@@ -174,6 +187,7 @@ RP = ["report", "--out", f"{OUT}/report"]
 RPT = ["report", "--out", f"{OUT}/report", "--tuned"]
 FM = ["fmu", "--out", f"{OUT}/quad.fmu"]
 SM = ["simulate", "--out", f"{OUT}/sim"]
+SMC = ["simulate", "--controller", "cascade", "--out", f"{OUT}/sim"]
 LN = ["linearize"]
 CG = ["codegen"]
 INFO = ["info", "--params"]
@@ -401,6 +415,47 @@ CASES: list[tuple[str, list[str], str]] = [
     ("sim-fps-0", [*SM, "--fps", "0"], "> 0"),
     ("sim-out-file", ["simulate", "--out", f"{IN}/a_file"], "not a folder"),
     ("sim-params-unknown", [*SM, "--params", f"{IN}/params_unknown.toml"], "bogus"),
+    # ---- simulate --controller cascade: options, gains and mission files
+    ("sim-controller", [*SM, "--controller", "lqr"], "invalid choice"),
+    ("sim-pid-cascade-file", [*SM, "--cascade", f"{IN}/cascade_unknown.toml"], "--cascade is an option of the cascade"),
+    ("sim-pid-wind", [*SM, "--wind", "1,0,0"], "--wind is an option of the cascade"),
+    ("sim-pid-hold", [*SM, "--controller", "pid", "--hold", "0,0,10"], "--hold is an option"),
+    ("sim-cascade-scenario", [*SMC, "--scenario", "gust"], "--scenario is an option of --controller pid"),
+    ("sim-cascade-gains", [*SMC, "--gains", "kp=3,ki=5,kd=4"], "option of --controller pid"),
+    ("sim-cascade-compare", [*SMC, "--compare"], "--compare is an option of --controller pid"),
+    ("sim-cascade-file-missing", [*SMC, "--cascade", f"{IN}/nope.toml"], "cannot be read"),
+    ("sim-cascade-file-fifo", [*SMC, "--cascade", f"{IN}/fifo"], "FIFO"),
+    ("sim-cascade-file-top-level", [*SMC, "--cascade", f"{IN}/cascade_top_level.toml"], "one [cascade] table"),
+    ("sim-cascade-file-unknown", [*SMC, "--cascade", f"{IN}/cascade_unknown.toml"], "vel_q"),
+    ("sim-cascade-file-pair-key", [*SMC, "--cascade", f"{IN}/cascade_pair_key.toml"], "zz"),
+    ("sim-cascade-file-negative", [*SMC, "--cascade", f"{IN}/cascade_negative.toml"], "pos_p.xy"),
+    ("sim-cascade-file-thrust", [*SMC, "--cascade", f"{IN}/cascade_thrust.toml"], "thrust_min"),
+    ("sim-cascade-params-table", [*SMC, "--params", f"{IN}/params_cascade_bad.toml"], "vel_q"),
+    ("info-params-cascade-table", [*INFO, f"{IN}/params_cascade.toml"], "no cascade"),
+    ("sim-outer-ratio-0", [*SMC, "--outer-ratio", "0"], "integer >= 1"),
+    ("sim-outer-ratio-huge", [*SMC, "--outer-ratio", "1000"], "at most"),
+    ("sim-mission-missing", [*SMC, "--mission", f"{IN}/nope.toml"], "cannot be read"),
+    ("sim-mission-one", [*SMC, "--mission", f"{IN}/mission_one.toml"], "at least 2"),
+    ("sim-mission-no-speed", [*SMC, "--mission", f"{IN}/mission_no_speed.toml"], "speed"),
+    ("sim-mission-position", [*SMC, "--mission", f"{IN}/mission_position.toml"], "position"),
+    ("sim-trajectory-kind", [*SMC, "--trajectory", "spiral:radius=1,speed=1"], "figure8"),
+    ("sim-trajectory-key", [*SMC, "--trajectory", "circle:radius=1,speed=1,size=2"], "unknown key"),
+    ("sim-trajectory-twice", [*SMC, "--trajectory", "circle:radius=1,radius=2,speed=1"], "twice"),
+    ("sim-trajectory-missing", [*SMC, "--trajectory", "figure8:size=2"], "missing key"),
+    ("sim-trajectory-radius", [*SMC, "--trajectory", "circle:radius=-1,speed=1"], "radius"),
+    ("sim-trajectory-nan", [*SMC, "--trajectory", "circle:radius=1,speed=nan"], "finite"),
+    ("sim-trajectory-center", [*SMC, "--trajectory", "circle:radius=1,speed=1,center=0:0"], "X:Y:Z"),
+    ("sim-trajectory-and-hold", [*SMC, "--trajectory", "circle:radius=1,speed=1", "--hold", "0,0,1"], "not allowed"),
+    ("sim-trajectory-long", [*SMC, "--trajectory", "circle:radius=1e6,speed=1e-3"], "steps"),
+    ("sim-hold-two", [*SMC, "--hold", "0,10"], "X,Y,Z"),
+    ("sim-hold-inf", [*SMC, "--hold", "0,0,inf"], "finite"),
+    ("sim-start-text", [*SMC, "--start", "a,b,c"], "not a number"),
+    ("sim-wind-nan", [*SMC, "--wind", "nan,0,0"], "finite"),
+    ("sim-gust-order", [*SMC, "--gust", "1,0,0,2,1"], "after"),
+    ("sim-gust-four", [*SMC, "--gust", "1,0,0,2"], "T0,T1"),
+    ("sim-payload-heavy", [*SMC, "--payload", "100"], "too heavy"),
+    ("sim-payload-negative", [*SMC, "--payload", "-0.5"], "> 0"),
+    ("sim-cascade-t-final-short", [*SMC, "--t-final", "1e-4"], "periods"),
     # ---- linearize
     ("lin-velocity-nan", [*LN, "--velocity", "nan", "0", "0"], "finite"),
     ("lin-velocity-two", [*LN, "--velocity", "1", "2"], "expected 3"),

@@ -40,6 +40,7 @@ def test_the_noise_driver_compiles_with_all_warnings_as_errors(tmp_path):
     _, h_text = casadi_source([renamed_step(step, name + "_step"), renamed_step(mon, name + "_mon")], name)
     values = dict(p=name, step=name + "_step", mon=name + "_mon", nin=3, nout=2, nx=1, nm=1, numel_out="1, 1")
     values.update(batch_loop._noise_values(name, 2, 2))
+    values.update(batch_loop._table_values(None), **batch_loop._monitor_values(step, False))
     c_batch, h_batch = (Template(read_template(t)).substitute(values) for t in batch_loop.BATCH_TEMPLATES)
     assert "symquad_normal" in c_batch and "noise_stride" in h_batch
     (tmp_path / "toy.h").write_text(h_text + h_batch)

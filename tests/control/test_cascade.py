@@ -16,7 +16,9 @@ from symquad.control.cascade import (
     attitude_error,
     cascade_controller,
     cascade_from_table,
+    cascade_law,
     default_cascade,
+    thrust_to_attitude,
 )
 from symquad.errors import ParameterError
 from symquad.model.frames import rotation_matrix
@@ -58,7 +60,12 @@ def test_hover_with_zero_error_commands_hover_speeds(name):
     out = ctl.evaluate(HOVER, R0)
     # independent: 4 k w^2 = m g with equal rotors
     assert np.allclose(out["w"], math.sqrt(p.mass * p.gravity / (4 * p.k)), rtol=1e-12)
-    assert np.allclose(out["z_next"], np.zeros(12), atol=1e-12)
+    z = CASCADE_STATE_LAYOUT.unpack(out["z_next"])
+    for group in ("vel_int", "rate_int", "vel_prev", "rate_prev"):
+        assert np.allclose(z[group], 0.0, atol=1e-12)
+    # the thrust vector the outer loops hold: m g straight up; the phase back at 0
+    assert np.allclose(z["thrust_held"], [0.0, 0.0, p.mass * p.gravity], rtol=1e-12, atol=1e-12)
+    assert z["outer_phase"] == 0.0
 
 
 def test_attitude_error_small_angles_is_euler_error():
@@ -198,7 +205,7 @@ def _fly_hold(gains, wind, seconds, period=0.005, substeps=2):
     from symquad.model.integrate import rk4
 
     ctl = cascade_controller(P, gains, period=period)
-    x, z = ca.SX.sym("x", 12), ca.SX.sym("z", 12)
+    x, z = ca.SX.sym("x", 12), ca.SX.sym("z", len(CASCADE_STATE_LAYOUT))
     k = ca.DM(ctl.vector())
     out = ctl.function(x=x, z=z, r=R0, k=k)
     force = ca.DM(wind)
@@ -234,3 +241,99 @@ def test_hold_under_wind_integral_action_removes_the_offset():
     vel_int = tr[-1, 12 + CASCADE_STATE_LAYOUT.slice("vel_int").start : 12 + CASCADE_STATE_LAYOUT.slice("vel_int").stop]
     a_hold = np.array([*(-wind[:2] * P.gravity / (mg - wind[2])), -wind[2] / P.mass])  # as above, at p = p_ref
     assert np.allclose(vel_int, a_hold, rtol=1e-4, atol=1e-6)
+
+
+# --- break points, loop-gain factors, multi-rate -------------------------------------------
+
+STATE = np.array([0.3, -0.2, 9.6, 0.4, -0.3, 0.1, 0.05, -0.04, 0.2, 0.3, -0.2, 0.1])
+REF = np.array([1.0, 0.5, 10.0, 0.2, 0.1, 0.0, 0.1, -0.1, 0.0, 0.3])
+
+
+def test_the_attitude_setpoint_through_its_break_point_is_the_thrust_direction_at_the_heading():
+    ctl = cascade_controller(P)
+    out = ctl.evaluate(STATE, REF)
+    F = out["thrust_sp"]
+    expect = np.array(ca.evalf(thrust_to_attitude(ca.DM(F / np.linalg.norm(F)), REF[9]))).ravel(order="F")
+    assert np.allclose(out["R_sp"], expect, atol=1e-14)
+
+
+@pytest.mark.parametrize(
+    ("point", "signal", "index"),
+    [("acc_sp_x", "acc_sp", 0), ("vel_sp_z", "vel_sp", 2), ("rate_sp_pitch", "rate_sp", 1)],
+)
+def test_a_loop_gain_factor_scales_its_signal_only(point, signal, index):
+    base = cascade_controller(P).evaluate(STATE, REF)
+    out = cascade_controller(P, loop_gains={point: 1.7}).evaluate(STATE, REF)
+    assert out[signal][index] == pytest.approx(1.7 * base[signal][index], rel=1e-12)
+    others = [i for i in range(3) if i != index]
+    assert np.allclose(out[signal][others], base[signal][others], rtol=1e-12)
+
+
+def test_the_thrust_factor_scales_the_collective_command():
+    base = cascade_controller(P).evaluate(STATE, REF)
+    out = cascade_controller(P, loop_gains={"thrust": 0.8}).evaluate(STATE, REF)
+    hover = P.mass * P.gravity  # the factor scales the deviation from the hover thrust
+    assert out["v_cmd"][0] - hover == pytest.approx(0.8 * (base["v_cmd"][0] - hover), rel=1e-12)
+
+
+def test_a_perturbation_enters_after_the_factor_and_the_tap_is_the_signal_before_it():
+    ctl = cascade_controller(P, loop_gains={"acc_sp_y": 2.0})
+    x, z, r, k, u = (
+        ca.SX.sym(n, m)
+        for n, m in (
+            ("x", 12),
+            ("z", len(CASCADE_STATE_LAYOUT)),
+            ("r", 10),
+            ("k", len(CASCADE_VECTOR_LAYOUT)),
+            ("u", 1),
+        )
+    )
+    law = cascade_law(x, z, r, k, perturb={"acc_sp_y": u})
+    f = ca.Function("f", [x, z, r, k, u], [law["acc_sp"], law["taps"]["acc_sp_y"]])
+    args = (STATE, ctl.initial_memory(STATE), REF, ctl.vector())
+    a0, tap0 = (np.array(v).ravel() for v in f(*args, 0.0))
+    a1, tap1 = (np.array(v).ravel() for v in f(*args, 0.25))
+    assert a1[1] - a0[1] == pytest.approx(0.25, rel=1e-12)
+    assert tap1 == pytest.approx(tap0, rel=1e-15) and a0[1] == pytest.approx(2.0 * tap0[0], rel=1e-12)
+    with pytest.raises(ParameterError, match="acc_sp_w"):
+        cascade_law(x, z, r, k, perturb={"acc_sp_w": u})
+
+
+def test_multi_rate_outer_loops_run_every_n_samples_with_the_outer_period():
+    n = 4
+    ctl = cascade_controller(P, outer_ratio=n, period=0.005)
+    lay = CASCADE_STATE_LAYOUT
+    g = ctl.gains
+    z = ctl.initial_memory(STATE)
+    thrust, ints = [], []
+    for _ in range(2 * n):
+        out = ctl.evaluate(STATE, REF, z)
+        thrust.append(out["thrust_sp"])
+        ints.append(out["z_next"][lay.slice("vel_int")])
+        z = out["z_next"]
+    # the thrust vector is held over each outer period
+    assert all(np.array_equal(thrust[i], thrust[0]) for i in range(n))
+    # the integrator moves only when the outer loops run, by vel_i e_v (n period)
+    e_v = out["vel_sp"] - STATE[3:6]
+    step = np.array([g.vel_i.xy, g.vel_i.xy, g.vel_i.z]) * e_v * n * 0.005
+    assert np.allclose(ints[0], step, rtol=1e-12)
+    assert all(np.array_equal(ints[i], ints[0]) for i in range(n))
+    assert np.allclose(ints[n], 2 * step, rtol=1e-12)
+    assert [float(v) for v in (z[lay.index("outer_phase")],)] == [0.0]
+
+
+def test_outer_ratio_one_is_the_single_rate_law():
+    a = cascade_controller(P).evaluate(STATE, REF)
+    lay = CASCADE_STATE_LAYOUT
+    # the memory's held thrust is the fresh thrust vector and the phase stays 0
+    assert np.array_equal(a["z_next"][lay.slice("thrust_held")], a["thrust_sp"])
+    assert a["z_next"][lay.index("outer_phase")] == 0.0
+
+
+def test_bad_loop_gains_and_outer_ratio_are_refused():
+    with pytest.raises(ParameterError, match="loop_gains"):
+        cascade_controller(P, loop_gains={"acc_x": 1.0})
+    with pytest.raises(ParameterError, match="outer_ratio"):
+        cascade_controller(P, outer_ratio=0)
+    with pytest.raises(ParameterError, match="reference"):
+        cascade_controller(P, reference=(0, 0, 10))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import ctypes
 import math
 import subprocess
+from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -27,13 +28,34 @@ def _mix_int(z: int) -> int:
     return z ^ (z >> 31)
 
 
+def _words(seed: int, k: int, c: int):
+    """The 64-bit words of draw c of period k: outputs c, c + 64, ... of SplitMix64 from the period's key."""
+    hk = _mix_int(_mix_int(seed) ^ _mix_int(k))
+    state = (hk + c * 0x9E3779B97F4A7C15) & _M
+    while True:
+        yield _mix_int(state)
+        state = (state + 64 * 0x9E3779B97F4A7C15) & _M
+
+
 def _normal_int(seed: int, k: int, c: int) -> float:
-    key = _mix_int(seed)
-    base = (k << 6) + 2 * c
-    h0, h1 = _mix_int(key ^ _mix_int(base)), _mix_int(key ^ _mix_int(base + 1))
-    u1 = ((h0 >> 11) + 1) / 2.0**53
-    u2 = (h1 >> 11) / 2.0**53
-    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2 * math.pi * u2)
+    """Marsaglia and Tsang's ziggurat (2000), written out from the paper over the module's tables."""
+    w, kt, f, r_tail = ns._W, ns._K, ns._F, ns._R
+    words = _words(seed, k, c)
+    while True:
+        r = next(words)
+        layer, sign, a = r % 256, -1.0 if (r >> 8) % 2 else 1.0, (r >> 9) % 2**52
+        x = a * w[layer]
+        if a < kt[layer]:
+            return sign * x
+        if layer == 0:  # the tail beyond r_tail
+            while True:
+                xx = -math.log1p(-(next(words) >> 11) / 2.0**53) / r_tail
+                yy = -math.log1p(-(next(words) >> 11) / 2.0**53)
+                if 2.0 * yy > xx * xx:
+                    return sign * (r_tail + xx)
+        y = f[layer] + (f[layer - 1] - f[layer]) * ((next(words) >> 11) / 2.0**53)
+        if y < math.exp(-0.5 * x * x):
+            return sign * x
 
 
 _DRIVER = r"""
@@ -81,10 +103,31 @@ def test_mix64_is_splitmix64():
 
 
 def test_numpy_stream_equals_an_independent_python_implementation():
-    k, c = np.meshgrid(np.arange(50), np.arange(7), indexing="ij")
+    n, nc = 4000, 10  # 40000 draws: some 400 through the wedges, about 10 through the tail
+    k, c = np.meshgrid(np.arange(n), np.arange(nc), indexing="ij")
     z = ns.normal(2026, k, c)
-    want = np.array([[_normal_int(2026, kk, cc) for cc in range(7)] for kk in range(50)])
-    assert np.array_equal(z, want)
+    want = np.array([[_normal_int(2026, kk, cc) for cc in range(nc)] for kk in range(n)])
+    assert z.view(np.uint64).tolist() == want.view(np.uint64).tolist()
+    assert np.count_nonzero(np.abs(z) > ns._R) >= 3  # the tail was drawn and agrees too
+
+
+def test_the_ziggurat_tables_are_layers_of_equal_area():
+    mpmath = pytest.importorskip("mpmath")
+    mpmath.mp.dps = 40
+    x, f, v, r = ns._X, ns._F, ns._V, ns._R
+    assert len(x) == ns.ZIGGURAT_LAYERS and x[0] == 0.0 and x[-1] == r
+    # the base strip: the rectangle r f(r) and the tail beyond r, in exact arithmetic
+    g = lambda t: mpmath.exp(-(mpmath.mpf(t) ** 2) / 2)  # noqa: E731
+    base = mpmath.mpf(r) * g(r) + mpmath.quad(g, [r, mpmath.inf])
+    areas = [base] + [mpmath.mpf(x[i]) * (mpmath.mpf(f[i - 1]) - mpmath.mpf(f[i])) for i in range(1, len(x))]
+    assert max(abs(a / v - 1) for a in areas) < 1e-12  # the top layer closes at x = 0 too
+    assert all(f[i] == math.exp(-0.5 * x[i] * x[i]) for i in range(1, len(x))) and f[0] == 1.0
+    # k_i is the exact threshold: a < k_i if and only if a w_i < x_(i-1) (the layer above's width; the base: r)
+    widths = [r] + x[:-1]
+    for i in (0, 1, 2, 100, 255):
+        ki, wi = ns._K[i], Fraction(ns._W[i])
+        assert ki == 0 or (ki - 1) * wi < Fraction(widths[i])
+        assert ki * wi >= Fraction(widths[i])
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2**64 - 1, 9_876_543_210])
@@ -96,17 +139,78 @@ def test_c_and_numpy_streams_agree_bit_for_bit(c_draws, seed):
     assert z_c.view(np.uint64).tolist() == z_np.view(np.uint64).tolist()
 
 
+def test_a_million_draws_agree_bit_for_bit_through_every_fallback(c_draws):
+    n, nc = 100_000, 10
+    z_c = c_draws(77, n, nc)
+    z_np = ns.normal(77, np.arange(n)[:, None], np.arange(nc)[None, :])
+    assert np.array_equal(z_c.view(np.uint64), z_np.view(np.uint64))
+    assert np.count_nonzero(np.abs(z_np) > ns._R) > 100  # some 260 tail draws among them
+
+
+def _million(seed: int) -> np.ndarray:
+    return ns.normal(seed, np.arange(100_000)[:, None], np.arange(10)[None, :])
+
+
 def test_the_stream_is_standard_normal():
-    z = ns.normal(11, np.arange(20000)[:, None], np.arange(2)[None, :]).ravel()
+    z = _million(11).ravel()
+    n = z.size
     # Kolmogorov-Smirnov against N(0, 1): D below the 1 % critical value 1.628 / sqrt(n)
-    d = stats.kstest(z, "norm").statistic
-    assert d < 1.628 / math.sqrt(z.size)
-    assert abs(z.mean()) < 4 / math.sqrt(z.size)  # mean 0 within 4 sigma
-    assert abs(z.var() - 1) < 4 * math.sqrt(2 / z.size)  # variance 1 within 4 sigma
-    # neighbouring periods and channels are uncorrelated
-    grid = ns.normal(11, np.arange(20000)[:, None], np.arange(3)[None, :])
-    assert abs(np.corrcoef(grid[:-1, 0], grid[1:, 0])[0, 1]) < 4 / math.sqrt(20000)
-    assert abs(np.corrcoef(grid[:, 0], grid[:, 1])[0, 1]) < 4 / math.sqrt(20000)
+    assert stats.kstest(z, "norm").statistic < 1.628 / math.sqrt(n)
+    # the moments within 4 standard errors: E z^p and Var z^p = E z^2p - (E z^p)^2 of N(0, 1)
+    for p, mean, var in ((1, 0.0, 1.0), (2, 1.0, 2.0), (3, 0.0, 15.0), (4, 3.0, 96.0)):
+        assert abs(np.mean(z**p) - mean) < 4 * math.sqrt(var / n), p
+    # the tail beyond the ziggurat's base, P(|z| > R) = erfc(R / sqrt 2), within 4 binomial sigmas
+    p_tail = math.erfc(ns._R / math.sqrt(2))
+    assert abs(np.count_nonzero(np.abs(z) > ns._R) - n * p_tail) < 4 * math.sqrt(n * p_tail)
+    # 200 bins of equal probability: chi-square below its 0.1 % critical value
+    edges = stats.norm.ppf(np.linspace(0, 1, 201))
+    counts = np.histogram(z, edges)[0]
+    assert stats.chisquare(counts).statistic < stats.chi2.ppf(0.999, 199)
+
+
+def test_the_flights_of_a_batch_are_each_standard_normal():
+    # 40 flights' 25000 draws each: their Kolmogorov-Smirnov p-values are uniform (a second-level test)
+    seeds = ns.flight_seeds(2026, 40)
+    z = ns.normal(seeds[:, None, None], np.arange(2500)[None, :, None], np.arange(10)[None, None, :])
+    p = [stats.kstest(row, "norm").pvalue for row in z.reshape(40, -1)]
+    assert stats.kstest(p, "uniform").statistic < 1.628 / math.sqrt(len(p))
+
+
+def test_the_fast_path_takes_the_share_the_tables_predict():
+    z = _million(5)
+    hk = ns.mix64(ns.mix64(np.uint64(5)) ^ ns.mix64(np.arange(100_000, dtype=np.uint64)))[:, None]
+    with np.errstate(over="ignore"):
+        r = ns.mix64(hk + np.arange(10, dtype=np.uint64)[None, :] * np.uint64(0x9E3779B97F4A7C15))
+    i = (r & np.uint64(255)).astype(int)
+    fast = ((r >> np.uint64(9)) & np.uint64(2**52 - 1)) < ns._K_ARR[i]
+    p_fast = sum(k / 2**52 for k in ns._K) / ns.ZIGGURAT_LAYERS
+    assert 0.98 < p_fast < 0.995
+    assert abs(fast.mean() - p_fast) < 4 * math.sqrt(p_fast * (1 - p_fast) / fast.size)
+    # and there the draw is the sign times a w_i (a the 52 bits above the sign bit 8)
+    a = ((r[fast] >> np.uint64(9)) & np.uint64(2**52 - 1)).astype(float)
+    sign = np.where((r[fast] >> np.uint64(8)) & np.uint64(1), -1.0, 1.0)
+    assert np.array_equal(z[fast], sign * (a * ns._W_ARR[i[fast]]))
+
+
+def test_draws_are_uncorrelated_across_periods_channels_and_seeds():
+    grid = _million(11)
+    n = grid.shape[0]
+    for a, b in ((grid[:-1, 0], grid[1:, 0]), (grid[:, 0], grid[:, 1]), (grid[:, 1], grid[:, 9])):
+        assert abs(np.corrcoef(a, b)[0, 1]) < 4 / math.sqrt(n)
+        assert abs(np.corrcoef(a**2, b**2)[0, 1]) < 4 / math.sqrt(n)  # independent, not only uncorrelated
+    other = _million(12)
+    assert abs(np.corrcoef(grid.ravel(), other.ravel())[0, 1]) < 4 / math.sqrt(grid.size)
+
+
+def test_a_draw_is_a_function_of_seed_period_and_index_alone():
+    grid = ns.normal(3, np.arange(300)[:, None], np.arange(64)[None, :])
+    rng = np.random.default_rng(0)
+    k, c = rng.integers(0, 300, 500), rng.integers(0, 64, 500)
+    assert np.array_equal(ns.normal(3, k, c), grid[k, c])  # any order, any subset
+    assert all(ns.normal(3, int(kk), int(cc)) == grid[kk, cc] for kk, cc in zip(k[:20], c[:20]))
+    seeds = ns.flight_seeds(9, 4)
+    both = ns.normal(seeds[:, None], np.arange(50)[None, :], 2)
+    assert all(np.array_equal(both[i], ns.normal(seeds[i], np.arange(50), 2)) for i in range(4))
 
 
 def test_different_seeds_give_different_streams():
@@ -149,6 +253,6 @@ def test_bad_arguments_are_refused():
     with pytest.raises(ParameterError, match="noise parameters must be"):
         ns.flight_noise(1, [0, 1], 2)
     with pytest.raises(ParameterError, match="channels in"):
-        ns.normal(1, 0, 32)
+        ns.normal(1, 0, 64)
     with pytest.raises(ParameterError, match="sensors must be a SensorChain"):
         ns.chain_noise_parameters(None, 0.01)

@@ -42,8 +42,17 @@ def test_layout_names_its_states():
     names = lay.state_labels()
     assert names[:2] == ["gyro_notch_x1_wx", "gyro_notch_x2_wx"]
     assert names[6:8] == ["gyro_lp_x1_wx", "gyro_lp_x2_wx"]
-    assert names[-6:] == ["phi_est", "theta_est", "psi_est", "acc_fx", "acc_fy", "acc_fz"]
-    assert lay.n_states == 18 == len(lay.state_units()) and lay.tag == "nlpcf"
+    assert names[-11:-4] == [
+        "phi_est",
+        "theta_est",
+        "psi_est",
+        "sin_phi_est",
+        "cos_phi_est",
+        "sin_theta_est",
+        "cos_theta_est",
+    ]
+    assert names[-4:] == ["acc_thrust", "acc_ex", "acc_ey", "acc_ez"]
+    assert lay.n_states == 23 == len(lay.state_units()) and lay.tag == "nlpcf"
 
 
 @pytest.mark.parametrize(
@@ -91,9 +100,36 @@ def test_table_reads_every_field_and_refuses_unknown_keys():
 def test_filters_above_nyquist_are_refused_at_the_loop_rate():
     with pytest.raises(ParameterError, match="gyro_cutoff must be below the gyro's Nyquist frequency 100 Hz"):
         SensorChain(gyro_cutoff=120.0).check_rate(0.005)
-    with pytest.raises(ParameterError, match="gyro_rate_multiple must be 1"):
-        SensorChain(gyro_rate_multiple=2).check_rate(0.005)
+    with pytest.raises(ParameterError, match="needs a chain without sensor errors"):
+        SensorChain(gyro_rate_multiple=2, accel_bias=(0.1, 0, 0)).check_rate(0.005)
     assert SensorChain(gyro_cutoff=30.0).check_rate(0.001) == pytest.approx(1000.0)
+    assert SensorChain(gyro_cutoff=120.0, gyro_rate_multiple=2).check_rate(0.005) == pytest.approx(400.0)
+
+
+def test_sensor_vector_holds_the_filters_coefficients_at_the_gyro_rate():
+    """``s`` is the coefficients of scipy's filters at ``fs = multiple / period`` and ``T / (tau + T)``;
+    with a symbolic cutoff its low-pass entries are expressions with the exact derivative."""
+    import scipy.signal as ss
+
+    for multiple, period in ((1, 0.001), (4, 0.004)):
+        chain = SensorChain(gyro_cutoff=30.0, gyro_notch=(120.0, 3.0), tau_cf=0.7, gyro_rate_multiple=multiple)
+        s = chain.vector(period)
+        fs = multiple / period
+        b, a = ss.butter(2, 30.0, fs=fs)
+        np.testing.assert_allclose(s[:3], [b[0], a[1], a[2]], rtol=1e-13)
+        np.testing.assert_allclose([b[1], b[2]], [2 * s[0], s[0]], rtol=1e-13)
+        bn, an = ss.iirnotch(120.0, 3.0, fs=fs)
+        np.testing.assert_allclose(s[3:6], [bn[0], bn[1], an[2]], rtol=1e-13)
+        np.testing.assert_allclose([bn[2], an[1]], [s[3], s[4]], rtol=1e-13)
+        assert s[6] == pytest.approx(period / (0.7 + period), rel=1e-15)
+    assert SensorChain().vector(0.01)[:6].tolist() == [1.0, 0.0, 0.0, 1.0, 0.0, 0.0]  # identities
+    fc = ca.SX.sym("fc")
+    f = ca.Function("s", [fc], [SensorChain(gyro_cutoff=30.0).vector(0.001, gyro_cutoff=fc)])
+    np.testing.assert_array_equal(np.array(f(30.0)).ravel(), SensorChain(gyro_cutoff=30.0).vector(0.001))
+    h = 1e-4
+    fd = (np.array(f(30.0 + h)) - np.array(f(30.0 - h))).ravel() / (2 * h)
+    jac = np.array(ca.Function("j", [fc], [ca.jacobian(f(fc), fc)])(30.0)).ravel()
+    np.testing.assert_allclose(jac, fd, rtol=1e-6, atol=1e-12)
 
 
 def test_noise_sequence_statistics_and_seeding():
@@ -189,3 +225,24 @@ def test_to_dict_reads_back_as_the_same_chain():
     assert SensorChain().replace(tau_cf=0.2).tau_cf == 0.2
     with pytest.raises(ParameterError, match="unknown field 'cutoff'"):
         SensorChain().replace(cutoff=1.0)
+
+
+def test_initial_accelerometer_state_reads_back_the_specific_force():
+    """A body specific force f0 kept as (acc_thrust, acc_e): ``acc_thrust e3 + R^T acc_e`` is f0 again,
+    with R the rotation of x0 written out here (z-y-x Euler angles)."""
+    chain = SensorChain(estimator="complementary")
+    lay = chain.layout()
+    x0 = np.zeros(12)
+    x0[6:9] = [0.3, -0.2, 1.1]
+    f0 = np.array([0.4, -0.7, 9.5])
+    acc = chain.initial_state(lay, x0, f0, 0.005)[-4:]
+    cx, sx, cy, sy, cz, sz = (f(a) for a in x0[6:9] for f in (np.cos, np.sin))
+    R = (
+        np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+        @ np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+        @ np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    )
+    np.testing.assert_allclose(R.T @ acc[1:] + [0, 0, acc[0]], f0, rtol=1e-14, atol=1e-14)
+    assert acc[0] == f0[2]
+    given = np.array([9.0, 0.1, 0.2, 0.3])  # the four kept values themselves pass through
+    assert chain.initial_state(lay, x0, given, 0.005)[-4:].tolist() == given.tolist()

@@ -120,7 +120,7 @@ def test_there_is_one_writing_of_the_period():
     """The controller update, the hold and the RK4 substeps of a period are written in loop/step.py
     only: the control laws, the integrator step and the substep loop are used nowhere else
     (outside the model, the controllers and the code generator themselves)."""
-    for law in ("control_law", "state_feedback_law"):
+    for law in ("control_law", "state_feedback_law", "cascade_law"):
         assert [c for c in _calls(law) if not c[0].startswith("control/")] == [("loop/step.py", "_command")]
     # linear/iosys.py samples the plant alone (rotor speeds held over a period) for python-control
     # users who close the loop themselves with interconnect; no controller update is written there.
@@ -132,7 +132,11 @@ def test_there_is_one_writing_of_the_period():
     assert [c for c in _calls("sampled_step") if not c[0].startswith("codegen/")] == [
         ("loop/step.py", "closed_loop_functions")
     ]
-    assert [c for c in _calls("period_map") if c[0] != "loop/step.py"] == [("analysis/loop_breaking.py", "_jacobians")]
+    # the loops broken at a signal: the PID's and the cascade's (each linearises period_map, nothing else)
+    assert [c for c in _calls("period_map") if c[0] != "loop/step.py"] == [
+        ("analysis/cascade_margins.py", "_jacobians"),
+        ("analysis/loop_breaking.py", "_jacobians"),
+    ]
     assert [c for c in _calls("closed_loop_functions") if c[0].startswith(("sim/", "design/"))] == []
 
 

@@ -52,7 +52,7 @@ def test_written_report(data, tmp_path):
     text = path.read_text()
     for fig in re.findall(r"\]\((figures/[^)]+)\)", text):
         assert (path.parent / fig).stat().st_size > 5000, fig
-    assert len(re.findall(r"\]\((figures/[^)]+)\)", text)) == 10  # with the sensor trade-off
+    assert len(re.findall(r"\]\((figures/[^)]+)\)", text)) == 12  # with the sensor trade-off and the cascade's two
     # the loop as flown: rotor-level and multiloop margins, erosion and the nonlinear validation
     fm = data.margins
     roll = fm.loop("tau_phi").sampled
@@ -132,6 +132,8 @@ def test_text_describes_the_plan_that_ran(data):
             "erosion",
             "designs",
             "tradeoff",
+            "cascade_path",
+            "cascade_error",
         )
     }
     other = dataclasses.replace(

@@ -54,3 +54,21 @@ def test_figures_are_written(result, tmp_path):
     empty = type(result)(Study(samples=2), result.params, result.columns, result.units)
     with pytest.raises(ParameterError, match="draws no quantity"):
         outcome_figure(empty)
+
+
+def test_a_cascade_studys_outcomes_are_its_tracking_errors(tmp_path):
+    from symquad.studies.study import load_study
+
+    f = tmp_path / "study.toml"
+    f.write_text(
+        'controller = "cascade"\nsamples = 12\nt_final = 2.0\nhold = [1.0, 0.0, 10.0]\n[vary]\nFx = "normal:0.2"\n'
+    )
+    res = run_study(load_study(f), presets.gibiansky(), cache_dir=tmp_path / "cache")
+    fig = outcome_figure(res, "max_position_error")
+    ok = res.success
+    good, bad = fig.axes[0].lines[:2]
+    y = np.asarray(res.columns["max_position_error"], dtype=float)
+    assert np.allclose(good.get_ydata(), y[ok]) and np.allclose(bad.get_ydata(), y[~ok])
+    assert [p.name for p in save_study_figures(res, tmp_path / "out", dpi=30)] == ["metrics.png", "outcomes.png"]
+    with pytest.raises(ParameterError, match="max_position_error"):
+        outcome_figure(res, "peak")

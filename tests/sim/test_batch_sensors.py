@@ -48,7 +48,7 @@ def _single_flight(ctl, chain, x0, seed, n_per):
     R = np.array(ca.evalf(ca.DM(_rot(x0))))
     xs0 = chain.initial_state(lay, x0, R.T @ [0.0, 0.0, P.gravity], period)
     xa = np.concatenate([x0, np.zeros(4), xs0])
-    c = np.concatenate([ctl.vector(), chain.vector()])
+    c = np.concatenate([ctl.vector(), chain.vector(period)])
     r = ctl.setpoints([0.0], z0=x0[2])[0]
     err = flight_noise(seed, chain_noise_parameters(chain, period), n_per + 1)
     states, w_peak = [xa], -math.inf

@@ -130,7 +130,7 @@ def test_default_study_is_the_papers_kick_with_ten_percent_spread():
     s = default_study()
     assert set(s.drawn) == {"mass", "Ixx", "Iyy", "Izz", "k", "b", "wx0", "wy0", "wz0"}
     assert all(sp.width == 0.1 and sp.relative for sp in s.spreads if sp.name in ("mass", "k"))
-    assert s.spreads[-1].width == pytest.approx(math.radians(300.0)) and len(QUANTITIES) == 36  # 30 + 6 sensor fields
+    assert s.spreads[-1].width == pytest.approx(math.radians(300.0)) and len(QUANTITIES) == 62  # +6 sensor +26 cascade
     assert isinstance(sample_params(P, sample_values(s, P, 0)), QuadParams)
 
 

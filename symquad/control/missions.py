@@ -33,10 +33,13 @@ __all__ = [
     "Circle",
     "FigureEight",
     "MinimumSnap",
+    "Trajectory",
     "mission_from_table",
     "read_mission",
     "flatness_feedforward",
     "waypoints_reached",
+    "trajectory_from_spec",
+    "TRAJECTORY_SPEC_KEYS",
 ]
 
 _DERIVS = ("position", "velocity", "acceleration", "jerk", "snap")
@@ -226,8 +229,10 @@ class WaypointMission:
         return out
 
     def trajectory(self) -> MinimumSnap:
-        """The minimum-snap trajectory through the waypoints at the mission's average speed."""
-        return MinimumSnap(self.positions(), speed=self.speed)
+        """The minimum-snap trajectory through the waypoints at the mission's average speed, turning
+        to each waypoint's heading (:meth:`yaws`) on the way."""
+        yaws = self.yaws()
+        return MinimumSnap(self.positions(), speed=self.speed, yaw=yaws if any(yaws) else 0.0)
 
 
 def mission_from_table(table: Any, where: str = "mission") -> WaypointMission:
@@ -303,8 +308,9 @@ class MinimumSnap(Trajectory):
         Average speed [m/s]; each segment's duration is its length over it.
     durations : array_like (N - 1,), optional
         Segment durations [s] instead of ``speed``.
-    yaw : float
-        Heading [rad].
+    yaw : float or array_like (N,)
+        Heading [rad]: one, or one per waypoint (then the heading is a minimum-snap polynomial
+        through them too, on the same segment durations, at rest at both ends).
 
     Examples
     --------
@@ -316,7 +322,7 @@ class MinimumSnap(Trajectory):
     points: Any
     speed: float | None = None
     durations: Any = None
-    yaw: float = 0.0
+    yaw: Any = 0.0
     coefficients: np.ndarray = field(init=False, repr=False, compare=False)
     knots: np.ndarray = field(init=False, repr=False, compare=False)
 
@@ -336,9 +342,15 @@ class MinimumSnap(Trajectory):
         else:
             dur = seg / as_positive("speed", self.speed, "m/s")
         object.__setattr__(self, "points", pts)
-        object.__setattr__(self, "yaw", as_float("yaw", self.yaw, "rad"))
+        if np.ndim(self.yaw) == 0:
+            object.__setattr__(self, "yaw", as_float("yaw", self.yaw, "rad"))
+            axes = [pts[:, a] for a in range(3)]
+        else:
+            yaws = as_vector("yaw", self.yaw, len(pts), "rad")
+            object.__setattr__(self, "yaw", tuple(float(v) for v in yaws))
+            axes = [pts[:, a] for a in range(3)] + [yaws]
         object.__setattr__(self, "knots", np.concatenate([[0.0], np.cumsum(dur)]))
-        object.__setattr__(self, "coefficients", np.stack([self._solve(pts[:, a], dur) for a in range(3)], axis=-1))
+        object.__setattr__(self, "coefficients", np.stack([self._solve(p, dur) for p in axes], axis=-1))
 
     @staticmethod
     def _solve(p: np.ndarray, dur: np.ndarray) -> np.ndarray:
@@ -385,15 +397,17 @@ class MinimumSnap(Trajectory):
         tau = (tc - self.knots[seg]) / dur[seg]
         outside = (ts < 0) | (ts > self.duration)
         derivs = []
+        n_axes = self.coefficients.shape[-1]
         for k in range(5):
-            vals = np.empty((len(ts), 3))
+            vals = np.empty((len(ts), n_axes))
             for j in range(len(ts)):
                 row = _basis(k, float(tau[j])) / dur[seg[j]] ** k
                 vals[j] = row @ self.coefficients[seg[j]]
             if k > 0:
                 vals[outside] = 0.0
             derivs.append(vals)
-        return _out(ts, derivs, np.full(len(ts), self.yaw))
+        yaw = np.full(len(ts), self.yaw) if n_axes == 3 else derivs[0][:, 3]
+        return _out(ts, [d[:, :3] for d in derivs], yaw)
 
 
 def flatness_feedforward(sample: dict[str, np.ndarray], params: QuadParams) -> dict[str, np.ndarray]:
@@ -453,8 +467,9 @@ def flatness_feedforward(sample: dict[str, np.ndarray], params: QuadParams) -> d
 
 
 def waypoints_reached(mission: WaypointMission, times: Any, positions: Any) -> list[float | None]:
-    """When each waypoint was reached [s], in order: the first time after the previous one's
-    that the flight comes within the acceptance radius (None if never).
+    """When each waypoint was reached [s], in order: the first time after the last reached one's
+    that the flight comes within the acceptance radius (None if never: a missed waypoint does not
+    hide the later ones).
 
     Examples
     --------
@@ -462,6 +477,8 @@ def waypoints_reached(mission: WaypointMission, times: Any, positions: Any) -> l
     ...                         "waypoints": [{"position": [0, 0, 0]}, {"position": [2, 0, 0]}]})
     >>> waypoints_reached(m, [0, 1, 2], [[0, 0, 0], [1, 0, 0], [1.8, 0, 0]])
     [0.0, 2.0]
+    >>> waypoints_reached(m, [0, 1, 2], [[1, 0, 0], [1.4, 0, 0], [2, 0, 0]])
+    [None, 2.0]
     """
     t = _samples(times)
     pos = np.asarray(positions, dtype=float)
@@ -473,9 +490,80 @@ def waypoints_reached(mission: WaypointMission, times: Any, positions: Any) -> l
     for w in mission.waypoints:
         d = np.linalg.norm(pos[start:] - np.asarray(w.position), axis=1)
         hit = np.nonzero(d <= mission.acceptance_radius)[0]
-        if len(hit) == 0:
-            out.extend([None] * (len(mission.waypoints) - len(out)))
-            break
+        if len(hit) == 0:  # missed: the next is looked for after the last one reached
+            out.append(None)
+            continue
         start += int(hit[0])
         out.append(float(t[start]))
     return out
+
+
+#: Keys of a trajectory spec (:func:`trajectory_from_spec`), by kind: the required ones, then the optional ones.
+TRAJECTORY_SPEC_KEYS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "circle": (("radius", "speed"), ("center", "yaw")),
+    "figure8": (("size", "speed"), ("center", "yaw")),
+}
+
+
+def _spec_number(name: str, text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise ParameterError(f"{name}={text.strip()!r} is not a number") from None
+    if not math.isfinite(v):
+        raise ParameterError(f"{name}={text.strip()!r} is not a finite number")
+    return v
+
+
+def trajectory_from_spec(text: str) -> Circle | FigureEight:
+    """A trajectory from its one-line spec: ``circle:radius=R,speed=V`` or ``figure8:size=S,speed=V``
+    [m, m/s], each with the optional keys ``center=X:Y:Z`` [m] (default ``0:0:10``) and ``yaw=RAD``.
+
+    The one parser of the spec (the ``--trajectory`` option and a study file's ``trajectory`` key):
+    every key is checked; unknown, repeated, missing or bad values are refused.
+
+    Raises
+    ------
+    ParameterError
+        For an unknown kind, an unknown, repeated or missing key, or a bad value, naming it.
+
+    Examples
+    --------
+    >>> trajectory_from_spec("circle:radius=2,speed=1")
+    Circle(radius=2.0, speed=1.0, center=(0.0, 0.0, 10.0), yaw=0.0)
+    >>> trajectory_from_spec("figure8:size=3,speed=2,center=1:0:5,yaw=0.5").center
+    (1.0, 0.0, 5.0)
+    """
+    forms = " or ".join(f"{k}:{','.join(f'{n}=..' for n in req)}" for k, (req, _) in TRAJECTORY_SPEC_KEYS.items())
+    if not isinstance(text, str):
+        raise ParameterError(f"must be {forms} (optional center=X:Y:Z, yaw=RAD), got {text!r}")
+    kind, colon, rest = text.strip().partition(":")
+    kind = kind.strip().lower()
+    if not colon or kind not in TRAJECTORY_SPEC_KEYS:
+        raise ParameterError(f"must be {forms} (optional center=X:Y:Z, yaw=RAD), got {text!r}")
+    required, optional = TRAJECTORY_SPEC_KEYS[kind]
+    allowed = required + optional
+    values: dict[str, Any] = {}
+    for part in rest.split(","):
+        key, eq, value = part.partition("=")
+        key = key.strip().lower()
+        if not eq:
+            raise ParameterError(f"{kind}: {part.strip()!r} is not KEY=VALUE; keys: {', '.join(allowed)}")
+        if key not in allowed:
+            raise ParameterError(f"{kind}: unknown key {key!r}; allowed: {', '.join(allowed)}")
+        if key in values:
+            raise ParameterError(f"{kind}: key {key!r} given twice")
+        if key == "center":
+            coords = value.split(":")
+            if len(coords) != 3:
+                raise ParameterError(f"{kind}: center must be X:Y:Z [m], got {value.strip()!r}")
+            values[key] = tuple(_spec_number(f"center {n}", c) for n, c in zip("xyz", coords, strict=True))
+        else:
+            values[key] = _spec_number(key, value)
+    missing = [k for k in required if k not in values]
+    if missing:
+        raise ParameterError(f"{kind}: missing key {missing[0]!r}; {kind} needs {', '.join(required)}")
+    try:
+        return (Circle if kind == "circle" else FigureEight)(**values)
+    except ParameterError as exc:
+        raise ParameterError(f"{kind}: {exc}") from None

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from symquad import build_model, presets
-from symquad.errors import ParameterError
-from symquad.sim.missions import (
+from symquad.control.missions import (
     Circle,
     FigureEight,
     HoldPoint,
@@ -17,6 +16,7 @@ from symquad.sim.missions import (
     read_mission,
     waypoints_reached,
 )
+from symquad.errors import ParameterError
 
 P = presets.gibiansky()
 NAMES = ("position", "velocity", "acceleration", "jerk", "snap")
@@ -171,3 +171,30 @@ def test_trajectory_errors():
     with pytest.raises(ParameterError, match="exactly one"):
         MinimumSnap([[0, 0, 0], [1, 0, 0]])
     assert math.isfinite(MinimumSnap([[0, 0, 0], [1, 0, 0]], speed=1.0).duration)
+
+
+def test_a_mission_turns_to_each_waypoints_heading_smoothly():
+    m = mission_from_table(
+        {
+            "speed": 1.0,
+            "acceptance_radius": 0.3,
+            "waypoints": [
+                {"position": [0, 0, 10]},
+                {"position": [2, 0, 10], "yaw": 0.8},
+                {"position": [2, 2, 10]},
+                {"position": [0, 2, 10], "yaw": -0.4},
+            ],
+        }
+    )
+    tr = m.trajectory()
+    s = tr.sample(tr.knots)
+    assert np.allclose(s["yaw"], [0.0, 0.8, 0.8, -0.4], atol=1e-9)
+    # smooth: the heading's finite-difference derivative is continuous across an interior knot
+    h = 1e-6
+    for t in tr.knots[1:-1]:
+        left = (tr.sample(t - h)["yaw"][0] - tr.sample(t - 2 * h)["yaw"][0]) / h
+        right = (tr.sample(t + 2 * h)["yaw"][0] - tr.sample(t + h)["yaw"][0]) / h
+        assert left == pytest.approx(right, abs=1e-4)
+    # at rest in heading at both ends
+    ends = tr.sample([1e-7, tr.duration - 1e-7])["yaw"]
+    assert np.allclose(ends, [0.0, -0.4], atol=1e-9)
