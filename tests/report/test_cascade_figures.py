@@ -29,15 +29,17 @@ def flight():
 
 
 def _reached_by_hand(t, pos, mission):
-    """When each waypoint was first reached after the previous one (a second implementation, a loop)."""
-    out, k = [], 0
+    """When each waypoint was first reached after the last one reached (a second implementation, a loop)."""
+    out, start = [], 0
     for w in mission.waypoints:
+        k = start
         while k < len(t) and np.sqrt(np.sum((pos[k] - np.array(w.position)) ** 2)) > mission.acceptance_radius:
             k += 1
-        if k == len(t):
-            out += [None] * (len(mission.waypoints) - len(out))
-            break
+        if k == len(t):  # missed: the next one is looked for from the last reached
+            out.append(None)
+            continue
         out.append(float(t[k]))
+        start = k
     return out
 
 
