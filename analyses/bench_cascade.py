@@ -140,8 +140,11 @@ def rollout_counts(chunk: int = 2000, kick=KICK, wall_rounds: int = 0, wall_call
         walls: dict[str, list[float]] = {"pid": [], "cascade": []}
         for _ in range(wall_rounds):
             for kind, (lib, data, sizes) in runs.items():
-                t = _native(exe, lib, 1 + wall_calls, data, sizes) - _native(exe, lib, 1, data, sizes)
-                walls[kind].append(max(t, 0.0) / (wall_calls * chunk))
+                t_all = _native(exe, lib, 1 + wall_calls, data, sizes)
+                t = t_all - _native(exe, lib, 1, data, sizes)
+                # the start-up cancels in the difference; where timing noise swamps it (a loaded
+                # machine, the quick mode's few calls) the whole run's time stands in, never 0
+                walls[kind].append((t if t > 0 else t_all) / (wall_calls * chunk))
     out["ratio"] = out["cascade"] / out["pid"]
     out["wall_rounds"] = wall_rounds
     if wall_rounds:

@@ -86,7 +86,7 @@ from ..control.cascade import (
     CascadeGains,
 )
 from ..control.missions import Trajectory
-from ..control.sensors import N_NOISE, N_S, SensorChain, SensorLayout
+from ..control.sensors import N_S, SensorChain, SensorLayout
 from ..errors import ParameterError
 from ..loop.actuator import BREAK_POINTS
 from ..loop.step import DISTURBANCE_LABELS, period_map, sensor_layout, sensor_rest_state
@@ -319,7 +319,7 @@ def _jacobians(n_substeps: int, sampled: bool, sensors: SensorLayout | None) -> 
         continuous=not sampled,
         sensors=sensors,
         s=sv,
-        n=None if sensors is None else ca.DM.zeros(N_NOISE),
+        n=None if sensors is None else ca.DM.zeros(sensors.n_noise),
     )
     f = m["xa_next"] if sampled else m["xa_dot"]
     y = ca.vertcat(*[m["taps"][pt] for pt in CASCADE_POINTS])

@@ -34,7 +34,7 @@ import numpy as np
 from .._checks import as_choice, as_int, as_nonnegative
 from ..control.cascade import CascadeController
 from ..control.pid import N_C, N_XI, SETPOINT_LABELS, PIDController
-from ..control.sensors import N_NOISE, N_S, SensorChain, SensorLayout
+from ..control.sensors import N_S, SensorChain, SensorLayout
 from ..errors import ParameterError
 from ..loop.actuator import BREAK_POINTS, N_A, Actuator, ActuatorLayout
 from ..loop.step import CLOSED_LOOP_STATE_LABELS, DISTURBANCE_LABELS, period_map, sensor_layout, sensor_rest_state
@@ -123,7 +123,7 @@ def _jacobians(
         continuous=not sampled,
         sensors=sensors,
         s=sv,
-        n=None if sensors is None else ca.DM.zeros(N_NOISE),
+        n=None if sensors is None else ca.DM.zeros(sensors.n_noise),
     )
     f = m["xa_next"] if sampled else m["xa_dot"]
     y = ca.vertcat(*[m["taps"][pt] for pt in BREAK_POINTS])

@@ -121,8 +121,9 @@ def noise_analysis(
     if not isinstance(sensors, SensorChain):
         raise ParameterError(f"sensors must be a SensorChain, got {type(sensors).__name__}")
     lin = closed_loop_linear(model, controller, sensors, op, n_substeps)
-    std = sensors.noise_std(controller.period)
     A, Bn = lin["A"], lin["B_n"]
+    # the idealised chain (no layout) has no errors: its loop takes the one sample of the plain layout
+    std = sensors.noise_std(controller.period) if sensors.layout() is not None else np.zeros(Bn.shape[1])
     n = A.shape[0]
     sel = np.zeros((3, n))
     sel[:, _ATTITUDE] = np.eye(3)

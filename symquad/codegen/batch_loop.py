@@ -57,7 +57,7 @@ import numpy as np
 
 from .._checks import as_int
 from ..control.noise_stream import C_SOURCE as NOISE_C_SOURCE
-from ..control.noise_stream import MAX_CHANNELS, as_seeds, flight_noise
+from ..control.noise_stream import MAX_CHANNELS, as_seeds, flight_noise, walk_links
 from ..errors import CodegenError, ParameterError
 from ._build import casadi_source, check_name, load_or_rebuild
 from ._templates import read_template
@@ -108,12 +108,21 @@ def _check_noise_input(noise_input: Any, step: ca.Function) -> int | None:
     return i
 
 
-def _noise_values(name: str, noise_input: int | None, n_noise: int) -> dict[str, str]:
-    """The batch template's noise placeholders: empty without noise (the driver is then unchanged)."""
+def _noise_values(name: str, noise_input: int | None, n_noise: int, links: np.ndarray | None = None) -> dict[str, str]:
+    """The batch template's noise placeholders: empty without noise (the driver is then unchanged).
+    ``links`` (:func:`~symquad.control.noise_stream.walk_links`): shared random walks, a channel's walk
+    slot continuing from its predecessor's (None: each its own, the code of a single walk per channel)."""
     keys = ("noise_doc", "noise_source", "noise_args", "noise_decl", "noise_init", "noise_draw")
     if noise_input is None:
         return dict.fromkeys(keys, "")
     nn = n_noise
+    table, walk_from = "", "walk[c]"
+    if links is not None:
+        table = (
+            f"\n/* the channel whose walk each channel continues (shared walks, advancing in channel order) */"
+            f"\nstatic const int {name}_link[{nn}] = {{{', '.join(str(int(v)) for v in links)}}};\n"
+        )
+        walk_from = f"walk[{name}_link[c]]"
     draw = f"""
 /* the sensor errors of period k of one sample: bias + white z + walk (symquad.control.noise_stream);
    the products are rounded before they are added (no fused multiply-add: the numpy twin's bits) */
@@ -132,7 +141,7 @@ static void {name}_noise(unsigned long long key, long long k, const casadi_real*
     }}
     if (par[{2 * nn} + c] != 0) {{
       t = par[{2 * nn} + c] * symquad_normal_at(hk, {nn} + c);
-      walk[c] = walk[c] + t;
+      walk[c] = {walk_from} + t;
       v = v + walk[c];
     }}
     nz[c] = v;
@@ -145,7 +154,7 @@ static void {name}_noise(unsigned long long key, long long k, const casadi_real*
             f"\n   drawn for sample s from seeds[s] and its (bias, white, walk) of {nn} channels at"
             "\n   noise_par + s * noise_stride (noise_stride 0: shared) by {name}_noise."
         ).replace("{name}", name),
-        noise_source=NOISE_C_SOURCE + draw,
+        noise_source=NOISE_C_SOURCE + table + draw,
         noise_args=",\n                                    const unsigned long long* seeds, "
         "const casadi_real* noise_par, long long noise_stride",
         noise_decl=f"\n  casadi_real nz[{nn}], walk[{nn}];\n  const casadi_real* par = 0;\n"
@@ -156,6 +165,15 @@ static void {name}_noise(unsigned long long key, long long k, const casadi_real*
         ),
         noise_draw=f"\n      {name}_noise(key, k, par, walk, nz);",
     )
+
+
+def _check_walk_chains(walk_chains: Any, noise_input: int | None, n_noise: int) -> np.ndarray | None:
+    """The shared walks' links (None: a walk per channel); only with a noise input."""
+    if walk_chains is None:
+        return None
+    if noise_input is None:
+        raise ParameterError("walk_chains is for a kernel with a noise input; this one has none")
+    return walk_links(walk_chains, n_noise)
 
 
 def _check_table_input(table_input: Any, step: ca.Function, noise_input: int | None) -> int | None:
@@ -314,7 +332,12 @@ class _Kernel:
     """What both kernels share: the signature and :meth:`job`, :meth:`run`."""
 
     def __init__(
-        self, step: ca.Function, monitor: ca.Function, noise_input: int | None = None, table_input: int | None = None
+        self,
+        step: ca.Function,
+        monitor: ca.Function,
+        noise_input: int | None = None,
+        table_input: int | None = None,
+        walk_chains: Any = None,
     ):
         self.step, self.monitor = step, monitor
         self.nx, self.nm = step.numel_in(0), monitor.numel_in(0)
@@ -322,6 +345,8 @@ class _Kernel:
         self.nq = monitor.numel_in(monitor.n_in() - 1)
         self.noise_input = _check_noise_input(noise_input, step)
         self.n_noise = 0 if self.noise_input is None else step.numel_in(self.noise_input)
+        self.walk_links = _check_walk_chains(walk_chains, self.noise_input, self.n_noise)
+        self.walk_chains = None if self.walk_links is None else tuple(tuple(int(c) for c in ch) for ch in walk_chains)
         self.table_input = _check_table_input(table_input, step, self.noise_input)
         self.observes_next = _observes_next(monitor, step)
 
@@ -446,6 +471,10 @@ class _Kernel:
             raise ParameterError(f"a kernel with a noise input (input {self.noise_input}) needs seeds and noise")
         k = 3 * self.n_noise
         noise_ = _float_array("noise", noise, ((k,), (N, k)).__contains__, f"({k},) or ({N}, {k})")
+        if self.walk_links is not None:  # a shared walk's channels all draw or none does (as flight_noise)
+            walk = np.atleast_2d(noise_)[:, 2 * self.n_noise :] != 0
+            if np.any(walk != walk[:, self.walk_links]):
+                raise ParameterError("channels sharing a random walk (walk_chains) must all have a walk or none")
         return np.ascontiguousarray(as_seeds("seeds", seeds, N)), noise_
 
     def noise_of(self, job: BatchJob, s: int) -> np.ndarray:
@@ -453,7 +482,7 @@ class _Kernel:
         if job.seeds is None or job.noise is None:
             raise ParameterError("this job has no noise")
         par = job.noise[s] if job.noise.ndim == 2 else job.noise
-        return flight_noise(int(job.seeds[s]), par, job.n + 1)
+        return flight_noise(int(job.seeds[s]), par, job.n + 1, walk_chains=self.walk_chains)
 
     def run_rows(self, job: BatchJob, s0: int, s1: int) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -535,8 +564,9 @@ class CompiledBatch(_Kernel):
         dll: ctypes.CDLL,
         noise_input: int | None = None,
         table_input: int | None = None,
+        walk_chains: Any = None,
     ):
-        super().__init__(step, monitor, noise_input, table_input)
+        super().__init__(step, monitor, noise_input, table_input, walk_chains)
         self.name, self.library, self._dll = name, library, dll
         try:
             fn = getattr(dll, name + "_batch")
@@ -708,6 +738,7 @@ def compile_batch(
     flags=None,
     noise_input: int | None = None,
     table_input: int | None = None,
+    walk_chains: Any = None,
 ) -> CompiledBatch:
     """Generate, compile (or load from the cache) and load the batch driver of ``step`` and ``monitor``.
 
@@ -729,6 +760,9 @@ def compile_batch(
         The step input a job may give per period in a shared ``table`` (read by step index, row
         ``k`` at period ``k``; without a table the job holds it); None: no such input (the
         driver is then exactly the one without).
+    walk_chains : sequence of tuples of int, optional
+        With a noise input: channels sharing one random walk, advancing along each tuple every
+        period (:func:`symquad.control.noise_stream.flight_noise`); None: a walk per channel.
 
     Returns
     -------
@@ -758,6 +792,8 @@ def compile_batch(
     monitor = _check_monitor(monitor, step)
     noise_input = _check_noise_input(noise_input, step)
     table_input = _check_table_input(table_input, step, noise_input)
+    n_noise = 0 if noise_input is None else step.numel_in(noise_input)
+    links = _check_walk_chains(walk_chains, noise_input, n_noise)
     name = check_name(name)
     step_symbol, mon_symbol = name + "_step", name + "_mon"
     extra, c_step, h_step = _step_source(step, step_symbol)
@@ -774,7 +810,7 @@ def compile_batch(
         nx=step.numel_in(0),
         nm=monitor.numel_in(0),
         numel_out=", ".join(str(step.numel_out(j)) for j in range(step.n_out())),
-        **_noise_values(name, noise_input, 0 if noise_input is None else step.numel_in(noise_input)),
+        **_noise_values(name, noise_input, n_noise, links),
         **_table_values(table_input),
         **_monitor_values(step, _observes_next(monitor, step)),
     )
@@ -783,7 +819,7 @@ def compile_batch(
         name,
         c_text + c_step + "\n" + c_batch,
         h_text + h_step + h_batch,
-        lambda lib: CompiledBatch(step, monitor, name, lib, load_library(lib), noise_input, table_input),
+        lambda lib: CompiledBatch(step, monitor, name, lib, load_library(lib), noise_input, table_input, walk_chains),
         cache_dir=cache_dir,
         compiler=compiler,
         flags=flags,
@@ -791,7 +827,11 @@ def compile_batch(
 
 
 def batch_in_process(
-    step: ca.Function, monitor: ca.Function, noise_input: int | None = None, table_input: int | None = None
+    step: ca.Function,
+    monitor: ca.Function,
+    noise_input: int | None = None,
+    table_input: int | None = None,
+    walk_chains: Any = None,
 ) -> InProcessBatch:
     """The batch driver's semantics evaluated by CasADi's virtual machine (no compiler needed).
 
@@ -801,7 +841,7 @@ def batch_in_process(
         As for :func:`compile_batch`.
     noise_input : int, optional
         As for :func:`compile_batch` (drawn by the numpy twin of the C stream).
-    table_input : int, optional
+    table_input, walk_chains : optional
         As for :func:`compile_batch`.
 
     Returns
@@ -818,4 +858,4 @@ def batch_in_process(
     [[16.0]]
     """
     step = check_step(step)
-    return InProcessBatch(step, _check_monitor(monitor, step), noise_input, table_input)
+    return InProcessBatch(step, _check_monitor(monitor, step), noise_input, table_input, walk_chains)

@@ -40,11 +40,16 @@ default flags; the fallback keeps its products apart from its sums, so no fused 
 The sensor errors of a period are ``n_k = bias + white * z(k, c) + w_k`` with the random walk
 ``w_k = w_(k-1) + walk * z(k, n_ch + c)``, ``w_(-1) = 0``; for the sensor chain
 :func:`chain_noise_parameters` gives ``white = density sqrt(fs)`` and
-``walk = density sqrt(1 / fs)`` per channel of :data:`~symquad.control.sensors.NOISE_LABELS`.
+``walk = density sqrt(1 / fs)`` per channel of :func:`~symquad.control.sensors.noise_labels`.
+Channels may share one walk (``walk_chains``: the gyro's samples inside a period, in time order):
+along a chain ``c_0 < c_1 < ...`` the walk advances channel by channel, ``w(k, c_0) = w(k - 1, c_last)
++ walk z(k, n_ch + c_0)`` and ``w(k, c_j) = w(k, c_(j-1)) + walk z(k, n_ch + c_j)`` (in the C a
+channel's walk slot continues from its predecessor's, the channels in index order).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from fractions import Fraction
 from typing import Any
@@ -65,6 +70,7 @@ __all__ = [
     "normal",
     "flight_noise",
     "chain_noise_parameters",
+    "walk_links",
     "as_seeds",
 ]
 
@@ -359,7 +365,45 @@ def _check_parameters(params: Any) -> np.ndarray:
     return par
 
 
-def flight_noise(seed: Any, params: Any, n_periods: int) -> np.ndarray:
+def walk_links(walk_chains: Any, n_ch: int) -> np.ndarray | None:
+    """Channel ``c``'s walk continues from channel ``links[c]``'s (``c`` itself: its own walk), for
+    ``walk_chains`` (disjoint, strictly increasing tuples of channels below ``n_ch``); None when every
+    channel has its own walk.
+
+    Raises
+    ------
+    ParameterError
+        On a chain that is not increasing, out of range or overlapping another.
+
+    Examples
+    --------
+    >>> walk_links([(0, 3, 5)], 6).tolist()
+    [5, 1, 2, 0, 4, 3]
+    """
+    if walk_chains is None:
+        return None
+    links = np.arange(n_ch)
+    seen: set[int] = set()
+    for chain in walk_chains:
+        ch = [as_int("walk_chains channel", c, minimum=0, maximum=n_ch - 1) for c in chain]
+        if not ch or any(b <= a for a, b in itertools.pairwise(ch)) or seen & set(ch):
+            raise ParameterError(
+                f"walk_chains must be disjoint, strictly increasing channel tuples below {n_ch}, got {walk_chains!r}"
+            )
+        seen |= set(ch)
+        for j, c in enumerate(ch):
+            links[c] = ch[j - 1]
+    return None if np.array_equal(links, np.arange(n_ch)) else links
+
+
+def _check_chained(par: np.ndarray, links: np.ndarray) -> None:
+    """A shared walk's channels all draw (walk coefficient nonzero) or none does."""
+    walk = par[2 * len(links) :]
+    if np.any((walk != 0) != (walk[links] != 0)):
+        raise ParameterError("channels sharing a random walk (walk_chains) must all have a walk or none")
+
+
+def flight_noise(seed: Any, params: Any, n_periods: int, *, walk_chains: Any = None) -> np.ndarray:
     """The errors ``n_k`` of one flight, ``(n_periods, n_ch)``, for periods ``k = 0 .. n_periods - 1``.
 
     Parameters
@@ -370,16 +414,25 @@ def flight_noise(seed: Any, params: Any, n_periods: int) -> np.ndarray:
         ``bias``, ``white`` (standard deviation per period) and ``walk`` (standard deviation of
         the random walk's increment per period) of each channel.
     n_periods : int
+    walk_chains : sequence of tuples of int, optional
+        Channels sharing one random walk that advances along each tuple, in its order, every
+        period (:func:`walk_links`); None: each channel its own walk.
 
     Examples
     --------
     >>> e = flight_noise(3, [0.5, 0.0, 0.0], 2)                     # a bias only
     >>> e.tolist()
     [[0.5], [0.5]]
+    >>> w = flight_noise(3, [0, 0, 0, 0, 1, 1], 2, walk_chains=[(0, 1)])   # one walk, two samples a period
+    >>> bool(np.isclose(w[1, 0] - w[0, 1], normal(3, 1, 2)))   # period 1's first step continues period 0's last
+    True
     """
     par = _check_parameters(params)
     n_periods = as_int("n_periods", n_periods, minimum=0)
     n_ch = par.size // 3
+    links = walk_links(walk_chains, n_ch)
+    if links is not None:
+        _check_chained(par, links)
     bias, white, walk = par[:n_ch] + 0.0, par[n_ch : 2 * n_ch], par[2 * n_ch :]
     k = np.arange(n_periods)[:, None]
     ch = np.arange(n_ch)[None, :]
@@ -388,14 +441,40 @@ def flight_noise(seed: Any, params: Any, n_periods: int) -> np.ndarray:
     on_w, on_r = white != 0, walk != 0  # a channel whose coefficient is zero draws nothing (as the C)
     if on_w.any():
         out[:, on_w] = out[:, on_w] + white[on_w] * normal(seed_, k, ch[:, on_w])
-    if on_r.any():
-        out[:, on_r] = out[:, on_r] + np.cumsum(walk[on_r] * normal(seed_, k, n_ch + ch[:, on_r]), axis=0)
+    if links is None:
+        if on_r.any():
+            out[:, on_r] = out[:, on_r] + np.cumsum(walk[on_r] * normal(seed_, k, n_ch + ch[:, on_r]), axis=0)
+        return out
+    steps = walk * normal(seed_, k, n_ch + ch)  # (n_periods, n_ch): the increments (zero where no walk)
+    own = np.flatnonzero(on_r & (links == np.arange(n_ch)))
+    if own.size:
+        out[:, own] = out[:, own] + np.cumsum(steps[:, own], axis=0)
+    done = set(own.tolist())
+    for c0 in range(n_ch):  # each shared walk: its channels in time order, summed in that order
+        if not on_r[c0] or c0 in done:
+            continue
+        chain = _chain_of(links, c0)
+        done |= set(chain)
+        order = np.array(chain)
+        seq = np.cumsum(steps[:, order].ravel()).reshape(n_periods, len(order))
+        out[:, order] = out[:, order] + seq
     return out
 
 
+def _chain_of(links: np.ndarray, c: int) -> list[int]:
+    """The channels of the walk through ``c``, in time order (increasing)."""
+    chain, j = [c], int(links[c])
+    while j != c:
+        chain.append(j)
+        j = int(links[j])
+    return sorted(chain)
+
+
 def chain_noise_parameters(chain: SensorChain, period: float) -> np.ndarray:
-    """``(bias, white, walk)`` of the :data:`~symquad.control.sensors.NOISE_LABELS` channels of ``chain``
-    at the controller ``period``: white ``density sqrt(fs)``, walk ``density sqrt(1 / fs)`` (gyro).
+    """``(bias, white, walk)`` of the channels of ``n`` (:func:`~symquad.control.sensors.noise_labels`,
+    ``chain.n_noise`` of them) at the controller ``period``: white ``density sqrt(fs)``, walk
+    ``density sqrt(1 / fs)`` (gyro), ``fs`` the gyro's rate for its samples (each with the bias).
+    With several gyro samples a period their walks are shared (``chain.walk_chains``).
 
     Examples
     --------
@@ -406,6 +485,9 @@ def chain_noise_parameters(chain: SensorChain, period: float) -> np.ndarray:
     if not isinstance(chain, SensorChain):
         raise ParameterError(f"sensors must be a SensorChain, got {type(chain).__name__}")
     period = as_positive("period", period, "s")
-    bias = np.array([*chain.gyro_bias, *chain.accel_bias, 0.0])
-    walk = np.array([chain.gyro_bias_walk * math.sqrt(period)] * 3 + [0.0] * (N_NOISE - 3))
+    m = chain.gyro_rate_multiple
+    extra = 3 * (m - 1)  # the gyro's samples 1 .. M-1 inside the period
+    bias = np.array([*chain.gyro_bias, *chain.accel_bias, 0.0, *(chain.gyro_bias * (m - 1))])
+    step = chain.gyro_bias_walk * math.sqrt(period if m == 1 else period / m)
+    walk = np.array([step] * 3 + [0.0] * (N_NOISE - 3) + [step] * extra)
     return np.concatenate([bias, chain.noise_std(period), walk])

@@ -3,11 +3,11 @@
 The paper's controller reads the true angles and body rates. A :class:`SensorChain` describes
 what a flight stack reads instead, all parameters with units (field metadata, :func:`sensor_fields`):
 
-* a **gyro** sampled at the controller rate or ``gyro_rate_multiple`` times per period (on the
-  plant's RK4 substeps: the filters run at that rate and the controller reads the newest filtered
-  sample; a multiple above 1 needs a chain without sensor errors for now), white noise of density
-  ``gyro_noise`` [rad/s/sqrt(Hz)] (discrete standard deviation ``gyro_noise * sqrt(fs)``), a
-  constant bias and a bias random walk per axis;
+* a **gyro** sampled at the controller rate or ``gyro_rate_multiple`` times per period (at most
+  :data:`MAX_GYRO_RATE_MULTIPLE`, on the plant's RK4 substeps: the filters run at that rate and the
+  controller reads the newest filtered sample), white noise of density ``gyro_noise``
+  [rad/s/sqrt(Hz)] (discrete standard deviation ``gyro_noise * sqrt(fs)`` at the gyro's rate
+  ``fs``), a constant bias and a bias random walk per axis (advancing per gyro sample);
 * its **pipeline** as PX4 applies it: an optional notch ``(f0 [Hz], Q)``, then an optional
   second-order Butterworth low-pass of cutoff ``gyro_cutoff`` [Hz]
   (:mod:`symquad.control.filters`); the PID's rate term reads the filtered rate;
@@ -26,7 +26,9 @@ the numbers are the runtime vector ``s`` (:data:`SENSOR_VECTOR_LABELS`): the fil
 and the complementary filter's gain, computed once per flight from the cutoff, the notch and
 ``tau_cf`` at the gyro's sample rate (:meth:`SensorChain.vector`; with a symbolic cutoff for the
 tuner), so that a step does no trigonometry for them. The sensor errors per sample are the input
-``n`` (:data:`NOISE_LABELS`: bias plus noise, drawn in Python by :meth:`SensorChain.noise_sequence`).
+``n`` (:data:`NOISE_LABELS`: bias plus noise, drawn in Python by :meth:`SensorChain.noise_sequence`;
+with ``gyro_rate_multiple = M > 1`` followed by three gyro channels for each of the samples
+``1 .. M-1`` inside the period, :func:`noise_labels`, :attr:`SensorLayout.n_noise` entries).
 :func:`measure` is the controller side of the chain as expressions, for any control law (the PID
 here; a cascade reads ``rates`` and ``angles``).
 """
@@ -54,6 +56,8 @@ __all__ = [
     "NOISE_LABELS",
     "NOISE_UNITS",
     "N_NOISE",
+    "MAX_GYRO_RATE_MULTIPLE",
+    "noise_labels",
     "SENSOR_VECTOR_LABELS",
     "N_S",
     "ACCEL_STATE_LABELS",
@@ -77,6 +81,29 @@ NOISE_LABELS: tuple[str, ...] = ("gyro_x", "gyro_y", "gyro_z", "acc_x", "acc_y",
 #: Units of :data:`NOISE_LABELS`.
 NOISE_UNITS: tuple[str, ...] = ("rad/s",) * 3 + ("m/s^2",) * 3 + ("rad",)
 N_NOISE = len(NOISE_LABELS)
+#: The most gyro samples per controller period: the errors of a period, ``7 + 3 (M - 1)`` channels,
+#: and their random walks fit the noise stream's draws (:data:`symquad.control.noise_stream.MAX_CHANNELS`).
+MAX_GYRO_RATE_MULTIPLE = 9
+
+
+def noise_labels(gyro_rate_multiple: int = 1) -> tuple[str, ...]:
+    """The sensor errors ``n`` of a period with ``gyro_rate_multiple`` gyro samples: :data:`NOISE_LABELS`
+    (the period's first sample), then ``gyro_<axis>_<i>`` of the gyro's samples ``i = 1 .. M-1``.
+
+    Examples
+    --------
+    >>> noise_labels(2)[6:]
+    ('heading', 'gyro_x_1', 'gyro_y_1', 'gyro_z_1')
+    """
+    m = as_int("gyro_rate_multiple", gyro_rate_multiple, minimum=1, maximum=MAX_GYRO_RATE_MULTIPLE)
+    return NOISE_LABELS + tuple(f"gyro_{ax}_{i}" for i in range(1, m) for ax in "xyz")
+
+
+def _gyro_walk_chains(multiple: int) -> tuple[tuple[int, ...], ...]:
+    """Per gyro axis, the channels of its samples in time order (they share one bias random walk)."""
+    return tuple((a, *(N_NOISE + 3 * (i - 1) + a for i in range(1, multiple))) for a in range(3))
+
+
 #: The runtime sensor vector ``s`` (all dimensionless): the low-pass's ``b0, a1, a2`` (``b1 = 2 b0``,
 #: ``b2 = b0``), the notch's ``b0, b1, a2`` (``b2 = b0``, ``a1 = b1``) at the gyro's sample rate, and
 #: the complementary filter's gain ``T / (tau_cf + T)`` (:meth:`SensorChain.vector`).
@@ -112,7 +139,7 @@ class SensorLayout:
         and the accelerometer's sample (:data:`ACCEL_STATE_LABELS`).
     gyro_rate_multiple : int
         Gyro samples (filter steps) per controller period, on the RK4 substeps (``n_substeps``
-        must be a multiple of it).
+        must be a multiple of it), 1 to :data:`MAX_GYRO_RATE_MULTIPLE`.
 
     Examples
     --------
@@ -121,6 +148,8 @@ class SensorLayout:
     (6, ['gyro_lp_x1_wx', 'gyro_lp_x2_wx'], 'lp')
     >>> SensorLayout(lowpass=True, gyro_rate_multiple=4).tag
     'lpg4'
+    >>> SensorLayout(lowpass=True, gyro_rate_multiple=4).n_noise     # 7 + 3 gyro channels per extra sample
+    16
     """
 
     notch: bool = False
@@ -132,8 +161,23 @@ class SensorLayout:
         object.__setattr__(self, "notch", _as_flag("notch", self.notch))
         object.__setattr__(self, "lowpass", _as_flag("lowpass", self.lowpass))
         as_choice("estimator", self.estimator, ESTIMATORS)
-        multiple = as_int("gyro_rate_multiple", self.gyro_rate_multiple, minimum=1)
+        multiple = as_int("gyro_rate_multiple", self.gyro_rate_multiple, minimum=1, maximum=MAX_GYRO_RATE_MULTIPLE)
         object.__setattr__(self, "gyro_rate_multiple", multiple)
+
+    @property
+    def n_noise(self) -> int:
+        """Entries of the sensor errors ``n`` of a period: ``7 + 3 (gyro_rate_multiple - 1)`` (:func:`noise_labels`)."""
+        return N_NOISE + 3 * (self.gyro_rate_multiple - 1)
+
+    def noise_labels(self) -> tuple[str, ...]:
+        """Names of the entries of ``n`` (:func:`noise_labels`)."""
+        return noise_labels(self.gyro_rate_multiple)
+
+    @property
+    def walk_chains(self) -> tuple[tuple[int, ...], ...]:
+        """Per gyro axis, the entries of ``n`` of its samples in time order: one bias random walk each,
+        advancing per sample (:func:`symquad.control.noise_stream.flight_noise`'s ``walk_chains``)."""
+        return _gyro_walk_chains(self.gyro_rate_multiple)
 
     def state_labels(self) -> list[str]:
         """Names of the sensor states: notch, low-pass (``gyro_<f>_x<k>_<axis>``), estimate, accelerometer."""
@@ -185,7 +229,9 @@ class SensorChain:
     ----------
     gyro_rate_multiple : int
         Gyro samples per controller period, taken on the plant's RK4 substeps (the loop's
-        ``n_substeps`` a multiple of it); above 1 only without sensor errors for now.
+        ``n_substeps`` a multiple of it), 1 to :data:`MAX_GYRO_RATE_MULTIPLE`. Every sample has its
+        own white noise (standard deviation ``gyro_noise sqrt(M / T)``), the bias and the bias
+        walk, which advances per sample.
     gyro_noise : float
         Gyro white-noise density [rad/s/sqrt(Hz)].
     gyro_bias : 3 floats
@@ -237,7 +283,10 @@ class SensorChain:
     def __post_init__(self) -> None:
         set_ = lambda n, v: object.__setattr__(self, n, v)  # noqa: E731
         units = {f.name: f.metadata["unit"] for f in dataclasses.fields(self)}
-        set_("gyro_rate_multiple", as_int("gyro_rate_multiple", self.gyro_rate_multiple, minimum=1))
+        set_(
+            "gyro_rate_multiple",
+            as_int("gyro_rate_multiple", self.gyro_rate_multiple, minimum=1, maximum=MAX_GYRO_RATE_MULTIPLE),
+        )
         for n in ("gyro_noise", "gyro_bias_walk", "accel_noise", "heading_noise"):
             set_(n, as_nonnegative(n, getattr(self, n), units[n]))
         for n in ("gyro_bias", "accel_bias"):
@@ -269,6 +318,16 @@ class SensorChain:
             or self.heading_noise
         )
 
+    @property
+    def n_noise(self) -> int:
+        """Entries of the sensor errors ``n`` of a period (:attr:`SensorLayout.n_noise`, :func:`noise_labels`)."""
+        return N_NOISE + 3 * (self.gyro_rate_multiple - 1)
+
+    @property
+    def walk_chains(self) -> tuple[tuple[int, ...], ...]:
+        """The gyro's bias random walks over the entries of ``n`` (:attr:`SensorLayout.walk_chains`)."""
+        return _gyro_walk_chains(self.gyro_rate_multiple)
+
     def noise_free(self) -> SensorChain:
         """The same filters and estimator without any sensor error (noise, bias, bias walk): the
         chain of the linear margins, for nonlinear validation with the noise off.
@@ -299,16 +358,9 @@ class SensorChain:
         Raises
         ------
         ParameterError
-            If a filter frequency is not below the gyro's Nyquist frequency, or ``gyro_rate_multiple``
-            is above 1 on a chain with sensor errors (the errors are one sample per period for now).
+            If a filter frequency is not below the gyro's Nyquist frequency.
         """
         period = as_positive("period", period, "s")
-        if self.gyro_rate_multiple != 1 and self.noisy:
-            raise ParameterError(
-                f"gyro_rate_multiple {self.gyro_rate_multiple} needs a chain without sensor errors for now "
-                "(noise, bias and bias walk are drawn once per controller period): use gyro_rate_multiple 1 "
-                "or noise_free()"
-            )
         fs = self.gyro_rate_multiple / period
         for name, f in (("gyro_cutoff", self.gyro_cutoff), ("gyro_notch f0", (self.gyro_notch or (None,))[0])):
             if f is not None and f >= fs / 2:
@@ -352,16 +404,26 @@ class SensorChain:
         return np.array([float(v) for v in values])
 
     def noise_std(self, period: float) -> np.ndarray:
-        """Discrete standard deviation of each white-noise error of :data:`NOISE_LABELS` at the
-        controller ``period``: ``density * sqrt(fs)``."""
+        """Discrete standard deviation of each white-noise error of ``n`` (:func:`noise_labels`, :attr:`n_noise`
+        entries) at the controller ``period``: ``density * sqrt(fs)``, with the gyro's rate
+        ``fs = gyro_rate_multiple / period`` for its samples and ``1 / period`` for the others.
+
+        Examples
+        --------
+        >>> SensorChain(gyro_noise=0.01, accel_noise=0.1, gyro_rate_multiple=4).noise_std(0.01)[[0, 3, 7]].tolist()
+        [0.2, 1.0, 0.2]
+        """
         fs = 1.0 / as_positive("period", period, "s")
-        dens = [self.gyro_noise] * 3 + [self.accel_noise] * 3 + [self.heading_noise]
-        return np.array(dens) * math.sqrt(fs)
+        m = self.gyro_rate_multiple
+        gyro = self.gyro_noise * math.sqrt(m * fs)
+        rest = np.array([self.accel_noise] * 3 + [self.heading_noise]) * math.sqrt(fs)
+        return np.concatenate([[gyro] * 3, rest, [gyro] * (3 * (m - 1))])
 
     def noise_sequence(self, n_periods: int, period: float, seed: Any) -> np.ndarray:
-        """The sensor errors ``n`` of a flight, ``(N_NOISE, n_periods)``: bias, bias random walk and
+        """The sensor errors ``n`` of a flight, ``(n_noise, n_periods)``: bias, bias random walk and
         white noise, from the counter-based stream of :mod:`symquad.control.noise_stream` (the one
-        the compiled batch draws, so a flight equals its batch flight bit for bit).
+        the compiled batch draws, so a flight equals its batch flight bit for bit); with several
+        gyro samples a period the walk advances per sample (:attr:`walk_chains`).
 
         Examples
         --------
@@ -373,7 +435,9 @@ class SensorChain:
 
         n_periods = as_int("n_periods", n_periods, minimum=0)
         period = as_positive("period", period, "s")
-        return np.ascontiguousarray(flight_noise(seed, chain_noise_parameters(self, period), n_periods).T)
+        par = chain_noise_parameters(self, period)
+        chains = self.walk_chains if self.gyro_rate_multiple > 1 else None
+        return np.ascontiguousarray(flight_noise(seed, par, n_periods, walk_chains=chains).T)
 
     def initial_state(self, layout: SensorLayout | None, x0: Any, f0: Any, period: float) -> np.ndarray:
         """Sensor states at the start: filters at rest at the true rates of ``x0``, the estimate at the
@@ -543,8 +607,9 @@ def measure(x: Any, xs: Any, n: Any, s: Any, period: Any, layout: SensorLayout) 
         The true plant state at the sample.
     xs : (layout.n_states,)
         The sensor states (:meth:`SensorLayout.state_labels`).
-    n : (N_NOISE,)
-        The sensor errors of this sample (:data:`NOISE_LABELS`).
+    n : (N_NOISE,) or longer
+        The sensor errors of this sample (:data:`NOISE_LABELS`; entries after these, the gyro's
+        other samples of the period, are not read here).
     s : (N_S,)
         The runtime sensor vector (:data:`SENSOR_VECTOR_LABELS`, :meth:`SensorChain.vector`).
     period : scalar

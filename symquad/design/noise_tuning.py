@@ -32,7 +32,7 @@ import numpy as np
 from .._checks import as_positive, as_vector
 from ..analysis.margins import structural_core
 from ..control.pid import CONTROL_LAYOUT, PIDController
-from ..control.sensors import N_NOISE, SensorChain
+from ..control.sensors import SensorChain
 from ..errors import ParameterError
 from ..loop.kernels import kernel_key, prepare
 from ..loop.step import DISTURBANCE_LABELS, closed_loop_linear
@@ -143,7 +143,7 @@ def noise_rms(
     # the sensor vector's low-pass coefficients built from the symbolic cutoff (exact derivatives)
     c = ca.vertcat(ca.SX(controller.vector()), sensors.vector(controller.period, gyro_cutoff=theta[3]))
     c[_GAINS.start : _GAINS.stop] = theta[0:3]
-    xa, d, nv = ca.SX.sym("xa", step.size1_in(0)), ca.SX.sym("d", len(DISTURBANCE_LABELS)), ca.SX.sym("n", N_NOISE)
+    xa, d, nv = ca.SX.sym("xa", step.size1_in(0)), ca.SX.sym("d", len(DISTURBANCE_LABELS)), ca.SX.sym("n", lay.n_noise)
     r = controller.setpoints([0.0], z0=float(op.x[2]))[0]
     nxt, w, _ = step(xa, r, d, model.p0, c, nv)
     jac = ca.Function(
@@ -152,7 +152,7 @@ def noise_rms(
         [ca.jacobian(nxt, xa), ca.jacobian(nxt, nv), ca.jacobian(nxt, d)[:, _TORQUES]]
         + [ca.jacobian(w, xa), ca.jacobian(w, nv)],
     )
-    mats = jac(theta, lin["xa0"], np.zeros(d.numel()), np.zeros(N_NOISE))  # SX in theta alone
+    mats = jac(theta, lin["xa0"], np.zeros(d.numel()), np.zeros(lay.n_noise))  # SX in theta alone
     # the states the noise or a torque reaches and the rotors or the attitude see (at the nominal point)
     n = lin["A"].shape[0]
     sel = np.zeros((3, n))

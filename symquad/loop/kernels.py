@@ -322,11 +322,19 @@ def _build(key: KernelKey, build: Callable | None, in_process: bool) -> Any:
         monitor = build(step)
         noise_input = step.index_in("n") if key.noise else None
         table_input = step.index_in("r") if key.kind == "cascade" else None  # a mission's setpoints by period
+        # the gyro's samples inside a period share their axis's bias walk (none: a walk per channel)
+        chains = key.sensors.walk_chains if key.noise and key.sensors and key.sensors.gyro_rate_multiple > 1 else None
         return (
-            batch_in_process(step, monitor, noise_input, table_input)
+            batch_in_process(step, monitor, noise_input, table_input, chains)
             if in_process
             else compile_batch(
-                step, monitor, name=key.library, noise_input=noise_input, table_input=table_input, **compile_kw
+                step,
+                monitor,
+                name=key.library,
+                noise_input=noise_input,
+                table_input=table_input,
+                walk_chains=chains,
+                **compile_kw,
             )
         )
     source = list(build(step, key, in_process))

@@ -59,7 +59,6 @@ from ..control.pid import (
 from ..control.sensors import (
     N_NOISE,
     N_S,
-    NOISE_LABELS,
     NOISE_UNITS,
     SensorChain,
     SensorLayout,
@@ -276,8 +275,11 @@ def period_map(
         the period.
     s : SX (N_S), optional
         The runtime sensor vector (:data:`~symquad.control.sensors.SENSOR_VECTOR_LABELS`), with ``sensors``.
-    n : SX (N_NOISE), optional
-        The sensor errors of the period (:data:`~symquad.control.sensors.NOISE_LABELS`), with ``sensors``.
+    n : SX (sensors.n_noise), optional
+        The sensor errors of the period (:func:`~symquad.control.sensors.noise_labels`), with ``sensors``:
+        :data:`~symquad.control.sensors.NOISE_LABELS` at the period's first sample, then those of the
+        gyro's samples ``1 .. gyro_rate_multiple - 1`` inside the period (sample ``i`` reads the rates
+        after ``i n_substeps / gyro_rate_multiple`` substeps plus ``n[7 + 3 (i - 1) : 7 + 3 i]``).
 
     Returns
     -------
@@ -317,6 +319,11 @@ def period_map(
         raise ParameterError("period_map needs the sensor layout, its vector s and the errors n together (or none)")
     if continuous and sensors is not None:
         raise ParameterError("the sensor chain is sampled: the continuous loop has no filters (use sampled=True)")
+    if sensors is not None and n.numel() != sensors.n_noise:
+        raise ParameterError(
+            f"n must have the sensor layout's {sensors.n_noise} entries (gyro_rate_multiple "
+            f"{sensors.gyro_rate_multiple}), got {n.numel()}"
+        )
     if sensors is not None and n_substeps % sensors.gyro_rate_multiple:
         raise ParameterError(
             f"n_substeps must be a multiple of gyro_rate_multiple {sensors.gyro_rate_multiple} (the gyro samples "
@@ -356,16 +363,17 @@ def period_map(
         newer, stages = _delay_line(w, stages, q_periods)
     u = w
     gyro_lay = sensors if sensors is not None and sensors.gyro_rate_multiple > 1 else None
-    xf, inside = None, set()
+    xf, inside = None, {}
     if gyro_lay is not None and meas is not None:  # the filters' states after the period's first sample
         xf = meas["xs_filters"][: filter_states(gyro_lay)]
-        m_gyro = gyro_lay.gyro_rate_multiple  # the other samples: after these substeps
-        inside = {i * n_substeps // m_gyro for i in range(1, m_gyro)}
+        m_gyro = gyro_lay.gyro_rate_multiple  # the other samples: after these substeps (substep -> sample)
+        inside = {i * n_substeps // m_gyro: i for i in range(1, m_gyro)}
     for j in range(n_substeps):
         u = w if not slot else ca.if_else(j < rest, slot[-1], newer)
         z = rk4(lambda zz, u=u: _rhs(zz, u, p, d, tau_m), z, h)
-        if gyro_lay is not None and xf is not None and j + 1 in inside:  # the true rates through the filters
-            xf = gyro_filters(xf, z[9:12], s, gyro_lay)[1]
+        if gyro_lay is not None and xf is not None and n is not None and j + 1 in inside:  # sample i, filtered
+            i = inside[j + 1]
+            xf = gyro_filters(xf, z[9:12] + n[N_NOISE + 3 * (i - 1) : N_NOISE + 3 * i], s, gyro_lay)[1]
     parts = [z[:N_STATES], cmd["xi_next"]]
     if wm is not None:
         parts.append(z[N_STATES:])
@@ -446,7 +454,8 @@ def closed_loop_functions(
         :meth:`~symquad.control.sensors.SensorChain.layout`): ``xa`` then ends with its states,
         ``c`` with the sensor vector ``s`` (:data:`~symquad.control.sensors.N_S` entries) and
         ``cl_step`` takes a sixth input, the sensor errors ``n`` of the period
-        (:data:`~symquad.control.sensors.NOISE_LABELS`, one column per period in the rollout).
+        (:func:`~symquad.control.sensors.noise_labels`, ``sensors.n_noise`` entries, one column per
+        period in the rollout).
         None (default): the controller reads the true state, exactly the paper's loop.
 
     Returns
@@ -485,7 +494,7 @@ def closed_loop_functions(
     names_in, names_out = ["xa", "r", "d", "p", "c"], ["xa_next", "w", "v_cmd"]
     step: ca.Function
     if sensors is not None:
-        sv, nv = c[n_c + n_a :], ca.SX.sym("n", N_NOISE)
+        sv, nv = c[n_c + n_a :], ca.SX.sym("n", sensors.n_noise)
         m = period_map(xa, r, d, p, ctl, a, antiwindup, n_substeps, layout, kind=kind, sensors=sensors, s=sv, n=nv)
         outs = ca.cse([m["xa_next"], m["w"], m["v_cmd"]])
         names_in = names_in + ["n"]
@@ -669,7 +678,7 @@ def closed_loop_linear(
     step = closed_loop_functions(controller.antiwindup, n_substeps, 1, kind=kind, sensors=lay)["cl_step"]
     xa = ca.SX.sym("xa", step.size1_in(0))
     d = ca.SX.sym("d", len(DISTURBANCE_LABELS))
-    nv = ca.SX.sym("n", N_NOISE)
+    nv = ca.SX.sym("n", lay.n_noise)
     r = controller.setpoints([0.0], z0=float(op.x[2]))[0]
     c = np.concatenate([controller.vector(), sensors.vector(controller.period)])
     nxt, w, v = step(xa, r, d, model.p0, c, nv)
@@ -681,7 +690,7 @@ def closed_loop_linear(
     )
     xs0 = sensor_rest_state(model, op, sensors, controller.period) if sensors.layout() else np.zeros(0)
     xa0 = np.concatenate([op.x, np.zeros(len(CONTROLLER_STATE_LABELS)), xs0])
-    vals = [np.array(v) for v in jac(xa0, np.zeros(len(DISTURBANCE_LABELS)), np.zeros(N_NOISE))]
+    vals = [np.array(v) for v in jac(xa0, np.zeros(len(DISTURBANCE_LABELS)), np.zeros(lay.n_noise))]
     names = ("A", "B_d", "B_n", "C_w", "D_w", "C_v", "D_v")
     out: dict[str, Any] = dict(zip(names, vals))
     out.update(xa0=xa0, op=op, layout=lay, states=tuple(CLOSED_LOOP_STATE_LABELS) + tuple(lay.state_labels()))
@@ -747,7 +756,7 @@ def linearize_closed_loop(
     sensors : SensorChain, optional
         The sensor chain the controller reads through (None or the idealised chain: the true
         state). A chain with a layout adds its states (after the integrators) and the sensor
-        errors :data:`~symquad.control.sensors.NOISE_LABELS` as inputs after the disturbance.
+        errors :func:`~symquad.control.sensors.noise_labels` as inputs after the disturbance.
 
     Returns
     -------
@@ -780,7 +789,9 @@ def linearize_closed_loop(
         lin = closed_loop_linear(model, controller, sensors, op, n_substeps)
         A, B, xa0, op = lin["A"], np.hstack([lin["B_d"], lin["B_n"]]), lin["xa0"], lin["op"]
         states, units = lin["states"], units + tuple(lin["layout"].state_units())
-        inputs, input_units = inputs + NOISE_LABELS, input_units + NOISE_UNITS
+        lay = lin["layout"]  # the errors of the period's first sample, then of the gyro's other samples
+        inputs = inputs + lay.noise_labels()
+        input_units = input_units + NOISE_UNITS + ("rad/s",) * (lay.n_noise - len(NOISE_UNITS))
     import control  # here, not at the top: simulations never load python-control
 
     from ..linear.linearization import Linearization

@@ -64,7 +64,8 @@ def _mission_lines(data: CascadeSection, backend: str) -> list[str]:
         f"{traj.duration:.2f} s long), its velocity and acceleration fed forward. The flight starts at rest in "
         f"hover at the first waypoint and lasts {flight.time[-1]:g} s (backend {backend}); status: {status}. "
         "A waypoint counts as reached the first time, after the last waypoint reached, that the flight "
-        "comes within the acceptance radius (a missed one does not hide the later ones). The flight, every signal between the levels included: `mission.csv`.",
+        "comes within the acceptance radius (a missed one does not hide the later ones). The flight, every "
+        "signal between the levels included: `mission.csv`.",
         "",
         "| waypoint | position [m] | reached at [s] |",
         "| ---: | --- | ---: |",

@@ -81,7 +81,7 @@ from ..control.cascade import (
 from ..control.missions import HoldPoint
 from ..control.noise_stream import as_seeds, chain_noise_parameters, flight_seeds
 from ..control.pid import CONTROL_LAYOUT, CONTROLLER_STATE_LABELS, N_XI, SETPOINT_LABELS, PIDController, unpack_control
-from ..control.sensors import N_NOISE, SensorChain, SensorLayout, specific_force
+from ..control.sensors import SensorChain, SensorLayout, specific_force
 from ..errors import ParameterError
 from ..loop.kernels import kernel_key, prepare
 from ..loop.step import CLOSED_LOOP_STATE_LABELS, DISTURBANCE_LABELS, plant_rhs
@@ -923,8 +923,8 @@ def _sensor_rows(
             f0 = np.array(ca.evalf(specific_force(xd, acc, p_rows[i][PARAM_LAYOUT.index("gravity")]))).ravel()
         x_out[i, n_base:] = ch.initial_state(lay, x, f0, period)
     par = np.array([chain_noise_parameters(ch, period) for ch in chains])
-    noisy = bool(np.any(par[:, N_NOISE:]))
-    err = par if noisy else par[:, :N_NOISE]
+    noisy = bool(np.any(par[:, lay.n_noise :]))
+    err = par if noisy else par[:, : lay.n_noise]
     return c_out, x_out, err
 
 

@@ -355,7 +355,9 @@ class SimResult:
     def _sidecar(self) -> dict[str, Any]:
         settled = self.settled
         ts = self.settling_time() if all(n in self.signals for n, _ in _ATTITUDE) and len(self) else None
-        return {
+        meta = dict(self.meta)
+        tracking = meta.pop("tracking", None)  # a cascade flight's: at the top, where a reader looks for it
+        out = {
             "format": RESULT_FORMAT,
             "columns": [{"name": "time", "unit": "s"}] + [{"name": n, "unit": self.units[n]} for n in self.names],
             "samples": len(self),
@@ -366,8 +368,10 @@ class SimResult:
             "settled": settled,
             "settling_time": ts,
             "settle_tol_deg": SETTLE_TOL_DEG,
-            "meta": self.meta,
+            **({} if tracking is None else {"tracking": tracking}),
+            "meta": meta,
         }
+        return out
 
     def _write_sidecar(self, path: Path) -> None:
         atomic_write(sidecar_path(path), json.dumps(self._sidecar(), indent=1) + "\n")
@@ -485,6 +489,8 @@ def load_result(path: str | os.PathLike) -> SimResult:
             raise ValueError("the file name must end in .npz or .csv")
         signals = {n: data[n] for n in cols[1:]}
         meta = dict(header["meta"])
+        if "tracking" in header:
+            meta["tracking"] = header["tracking"]
         if "controller_period" in meta and "period" not in meta:  # the key's former name
             meta["period"] = meta.pop("controller_period")
         return SimResult(

@@ -67,7 +67,7 @@ from ..control.cascade import (
 )
 from ..control.missions import WaypointMission
 from ..control.pid import CONTROLLER_STATE_LABELS, N_XI, SETPOINT_LABELS, PIDController, unpack_control
-from ..control.sensors import N_NOISE, N_S, SensorChain, SensorLayout, measure, specific_force
+from ..control.sensors import N_S, SensorChain, SensorLayout, measure, specific_force
 from ..control.state_feedback import StateFeedbackController
 from ..errors import ParameterError, SimulationError
 from ..loop.actuator import Actuator
@@ -130,7 +130,7 @@ SENSOR_SIGNAL_UNITS: tuple[str, ...] = ("rad/s",) * 3 + ("rad",) * 3
 def _measured(layout: SensorLayout) -> ca.Function:
     """``sensor_meas(x, xs, n, s, period) -> [rates; angles]``: what the control law read at a sample."""
     x, xs = ca.SX.sym("x", N_STATES), ca.SX.sym("xs", layout.n_states)
-    n, sv, period = ca.SX.sym("n", N_NOISE), ca.SX.sym("s", N_S), ca.SX.sym("period")
+    n, sv, period = ca.SX.sym("n", layout.n_noise), ca.SX.sym("s", N_S), ca.SX.sym("period")
     m = measure(x, xs, n, sv, period, layout)
     return ca.Function("sensor_meas", [x, xs, n, sv, period], [ca.vertcat(m["rates"], m["angles"])])
 
@@ -544,7 +544,7 @@ class ClosedLoop:
             if self.sensors.noisy:
                 noise = np.ascontiguousarray(self.sensors.noise_sequence(n + 1, period, seed).T)
             else:
-                noise = np.zeros((n + 1, N_NOISE))
+                noise = np.zeros((n + 1, lay.n_noise))
         if self.backend == "cvodes":
             xa, ctrl, bad, msg = self._run_cvodes(law, xa0, refs, dist, p, c, theta_limit)
             w, v = ctrl[:, :N_INPUTS], ctrl[:, N_INPUTS:]

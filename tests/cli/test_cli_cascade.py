@@ -276,7 +276,7 @@ def test_the_sample_mission_flies_through_the_command_line(tmp_path, capsys):
     # at rest at the first waypoint, ending near the last
     np.testing.assert_array_equal(res.states[0], [0, 0, 10] + [0] * 9)
     assert np.linalg.norm(res.states[-1][:3] - mission.positions()[-1]) < mission.acceptance_radius
-    tr = side["meta"]["tracking"]
+    tr = side["tracking"]
     assert [w["position"] for w in tr["waypoints"]] == mission.positions().tolist()
     reached = [w["reached_at"] for w in tr["waypoints"]]
     assert None not in reached and reached == sorted(reached) and reached[0] == 0.0

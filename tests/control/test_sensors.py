@@ -100,8 +100,9 @@ def test_table_reads_every_field_and_refuses_unknown_keys():
 def test_filters_above_nyquist_are_refused_at_the_loop_rate():
     with pytest.raises(ParameterError, match="gyro_cutoff must be below the gyro's Nyquist frequency 100 Hz"):
         SensorChain(gyro_cutoff=120.0).check_rate(0.005)
-    with pytest.raises(ParameterError, match="needs a chain without sensor errors"):
-        SensorChain(gyro_rate_multiple=2, accel_bias=(0.1, 0, 0)).check_rate(0.005)
+    with pytest.raises(ParameterError, match=r"gyro_rate_multiple must be an integer in \[1, 9\], got 10"):
+        SensorChain(gyro_rate_multiple=10, accel_bias=(0.1, 0, 0))
+    assert SensorChain(gyro_rate_multiple=2, accel_bias=(0.1, 0, 0)).check_rate(0.005) == pytest.approx(400.0)
     assert SensorChain(gyro_cutoff=30.0).check_rate(0.001) == pytest.approx(1000.0)
     assert SensorChain(gyro_cutoff=120.0, gyro_rate_multiple=2).check_rate(0.005) == pytest.approx(400.0)
 

@@ -376,8 +376,9 @@ def test_gyro_at_a_multiple_of_the_rate_is_the_scipy_filter_of_the_substep_sampl
     r = ctl.setpoints([0.0], z0=10.0)[0]
     xs, ws, wv, dv = ca.SX.sym("x", 12), ca.SX.sym("w", 4), ca.SX.sym("p", 25), ca.SX.sym("d", 6)
     sub = ca.Function("sub", [xs, ws, wv, dv], [rk4(lambda z: plant_rhs(z, ws, wv, dv), xs, period / n_sub)])
+    e0 = np.zeros(lay.n_noise)  # the errors of the period's samples: none
     for _ in range(60):
-        nxt, w, _ = (np.array(v).ravel() for v in fns["cl_step"](xa, r, np.zeros(6), model.p0, c, np.zeros(N_NOISE)))
+        nxt, w, _ = (np.array(v).ravel() for v in fns["cl_step"](xa, r, np.zeros(6), model.p0, c, e0))
         samples, x = [xa[9:12]], xa[:12]
         for j in range(1, n_sub):
             x = np.array(sub(x, w, model.p0, np.zeros(6))).ravel()
@@ -404,18 +405,22 @@ def test_a_high_cutoff_at_a_multiple_of_the_rate_tends_to_the_plain_loop(model):
         fns = closed_loop_functions("none", n_sub, n, sensors=chain.layout())
         xa0 = np.concatenate([x0, np.zeros(4), chain.initial_state(chain.layout(), x0, np.zeros(3), ctl.period)])
         c = np.concatenate([ctl.vector(), chain.vector(ctl.period)])
-        flown = np.array(fns["cl_rollout"](xa0, r, np.zeros((6, n)), model.p0, c, np.zeros((N_NOISE, n)))[0])
+        e = np.zeros((chain.layout().n_noise, n))
+        flown = np.array(fns["cl_rollout"](xa0, r, np.zeros((6, n)), model.p0, c, e)[0])
         errs.append(np.abs(flown[:16] - plain).max())
     assert errs == sorted(errs, reverse=True) and errs[-1] < 1e-3 * errs[0]
 
 
-def test_gyro_rate_multiple_needs_whole_substeps_and_no_sensor_errors(model):
+def test_gyro_rate_multiple_needs_whole_substeps_and_at_most_nine_samples(model):
     lay = SensorChain(gyro_cutoff=40.0, gyro_rate_multiple=3).layout()
     with pytest.raises(ParameterError, match="n_substeps must be a multiple of gyro_rate_multiple 3"):
         closed_loop_functions("none", 4, 1, sensors=lay)
     assert closed_loop_functions("none", 6, 1, sensors=lay)["cl_step"].n_in() == 6
-    with pytest.raises(ParameterError, match="gyro_rate_multiple 2 needs a chain without sensor errors"):
-        SensorChain(gyro_cutoff=40.0, gyro_rate_multiple=2, gyro_noise=1e-3).check_rate(0.004)
+    with pytest.raises(ParameterError, match=r"gyro_rate_multiple must be an integer in \[1, 9\], got 10"):
+        SensorChain(gyro_cutoff=40.0, gyro_rate_multiple=10, gyro_noise=1e-3)
+    with pytest.raises(ParameterError, match=r"gyro_rate_multiple must be an integer in \[1, 9\], got 12"):
+        SensorLayout(lowpass=True, gyro_rate_multiple=12)
+    assert SensorChain(gyro_cutoff=40.0, gyro_rate_multiple=2, gyro_noise=1e-3).check_rate(0.004) == 500.0
     with pytest.raises(ParameterError, match="Nyquist frequency 250 Hz"):  # 2 samples of 4 ms: fs 500 Hz
         SensorChain(gyro_cutoff=260.0, gyro_rate_multiple=2).check_rate(0.004)
     assert SensorChain(gyro_rate_multiple=4).layout() is None  # unfiltered and exact: the true rates

@@ -179,6 +179,6 @@ def test_short_report_has_the_section_with_its_figures(tmp_path):
     assert f"*Figure {len(figures) - 1}: the flown 3-D path" in text and f"*Figure {len(figures)}: the 3-D" in text
     # the flight as CSV with its sidecar: the tracking metrics the text prints
     side = json.loads((path.parent / "mission.json").read_text())
-    rms = side["meta"]["tracking"]["rms_position_error"]
+    rms = side["tracking"]["rms_position_error"]
     assert f"RMS {rms:.3f} m" in text and "| acc_sp_x |" in text
     assert (path.parent / "mission.csv").read_text().splitlines()[0].startswith("time,x,y,z")

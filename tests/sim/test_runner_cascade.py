@@ -237,7 +237,7 @@ def test_a_waypoint_mission_reports_when_each_waypoint_was_reached(tmp_path, cac
     assert wps[0]["reached_at"] == 0.0 and wps[1]["reached_at"] < wps[2]["reached_at"] < traj.duration + 10.0
     path = res.save(tmp_path / "mission.csv")
     side = json.loads(path.with_suffix(".json").read_text())
-    assert side["meta"]["tracking"] == res.meta["tracking"]
+    assert side["tracking"] == res.meta["tracking"] and "tracking" not in side["meta"]
     assert side["meta"]["reference"]["type"] == "MinimumSnap"
     back = load_result(path)
     assert back.meta == res.meta and np.array_equal(back["vel_sp_x"], res["vel_sp_x"])
