@@ -220,9 +220,12 @@ def parse_gust(text: str) -> GustPulse:
 
 
 # ----- the options ----------------------------------------------------------------------------
-def add_cascade_arguments(parser: argparse.ArgumentParser, *, reference: bool = False) -> None:
+def add_cascade_arguments(
+    parser: argparse.ArgumentParser, *, reference: bool = False, default_help: str | None = None
+) -> None:
     """Add ``--controller``, ``--cascade``, ``--outer-ratio`` and, with ``reference``, the reference,
     the start and the disturbances (see the module docstring); read them with :func:`cascade_from_args`.
+    ``default_help`` says what happens without ``--controller`` where that is not the PID's flight.
 
     A value that starts with a minus and a digit (``--wind -1,0,0``) is taken as a value, not as an
     option, as Python 3.13's argparse does (3.11's takes only a lone negative number so).
@@ -234,7 +237,7 @@ def add_cascade_arguments(parser: argparse.ArgumentParser, *, reference: bool = 
         choices=CONTROLLERS,
         default=DEFAULT_CONTROLLER,
         help=f"the paper's attitude PID or the whole flight controller, a PX4-style cascade "
-        f"(default {DEFAULT_CONTROLLER})",
+        f"({default_help or f'default {DEFAULT_CONTROLLER}'})",
     )
     g = parser.add_argument_group("the cascade (with --controller cascade)")
     g.add_argument(

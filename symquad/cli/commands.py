@@ -245,7 +245,8 @@ def _add_codegen(sub: argparse._SubParsersAction) -> None:
     from ..control.pid import DEFAULT_PERIOD
     from .cascade_options import add_cascade_arguments
 
-    add_cascade_arguments(p)  # --controller cascade: export the cascaded flight controller instead of the model
+    # --controller cascade: export the cascaded flight controller instead of the model
+    add_cascade_arguments(p, default_help="default: the model's dynamics, no controller")
     p.add_argument(
         "--name",
         default=None,
@@ -862,7 +863,8 @@ def _add_montecarlo(sub: argparse._SubParsersAction) -> None:
     add_params_arguments(p)
     from .cascade_options import add_cascade_arguments
 
-    add_cascade_arguments(p)  # --controller cascade: a study of the whole flight controller
+    # --controller cascade: a study of the whole flight controller
+    add_cascade_arguments(p, default_help="default: the study file's controller, the PID without one")
     p.set_defaults(controller=None)  # without --controller: the study file's (the PID without one)
     p.add_argument("--study", metavar="FILE", type=nonempty_path, default=None, help="the study as TOML")
     p.add_argument(
