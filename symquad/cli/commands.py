@@ -27,6 +27,7 @@ from ..model.paramfile import load_params_and_tables
 from ..model.params import QuadParams, param_fields
 from .support import (
     Parser,
+    add_cache_argument,
     add_gains_arguments,
     finish_parser,
     finite_float,
@@ -268,13 +269,7 @@ def _add_codegen(sub: argparse._SubParsersAction) -> None:
         metavar="N",
         help="steps of the generated rollout function (0 leaves it out; default 1000)",
     )
-    p.add_argument(
-        "--cache-dir",
-        type=nonempty_path,
-        default=None,
-        metavar="DIR",
-        help="cache folder when compiling (default $SYMQUAD_CACHE_DIR or ~/.cache/symquad)",
-    )
+    add_cache_argument(p, "cache folder when compiling")
     p.set_defaults(func=_run_codegen)
 
 
@@ -633,13 +628,7 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fps", type=positive_float, default=15.0, help="frames per second of the animation")
     p.add_argument("--compare", action="store_true", help="also run the PD (Ki = 0) and write pd_vs_pid.png")
     add_sensor_arguments(p)
-    p.add_argument(
-        "--cache-dir",
-        type=nonempty_path,
-        default=None,
-        metavar="DIR",
-        help="cache of compiled code (default $SYMQUAD_CACHE_DIR or ~/.cache/symquad)",
-    )
+    add_cache_argument(p)
     p.set_defaults(func=_run_simulate)
 
 
@@ -688,13 +677,7 @@ def _add_fmu(sub: argparse._SubParsersAction) -> None:
         help="bake the parameters in as constants instead of tunable FMU parameters",
     )
     p.add_argument("--out", required=True, metavar="FILE", help="the .fmu file to write")
-    p.add_argument(
-        "--cache-dir",
-        type=nonempty_path,
-        default=None,
-        metavar="DIR",
-        help="cache of compiled code (default $SYMQUAD_CACHE_DIR or ~/.cache/symquad)",
-    )
+    add_cache_argument(p)
     p.set_defaults(func=_run_fmu)
 
 
@@ -946,13 +929,7 @@ def _add_report(sub: argparse._SubParsersAction) -> None:
         default="auto",
         help="simulation backend (default auto: compiled C, else in-process CasADi with a warning)",
     )
-    p.add_argument(
-        "--cache-dir",
-        type=nonempty_path,
-        default=None,
-        metavar="DIR",
-        help="cache of compiled libraries (default $SYMQUAD_CACHE_DIR or ~/.cache/symquad)",
-    )
+    add_cache_argument(p, "cache of compiled libraries")
     p.add_argument(
         "--tuned",
         type=nonempty_path,

@@ -71,6 +71,7 @@ __all__ = [
     "staged_outputs",
     "output_format",
     "add_gains_arguments",
+    "add_cache_argument",
     "gains_from_args",
     "parse_gains",
     "MANIFEST",
@@ -251,6 +252,18 @@ def add_gains_arguments(parser: argparse.ArgumentParser, default: Any = None) ->
             metavar="V",
             help=f"the {name} gain [{unit}], the others as given or the paper's",
         )
+
+
+def add_cache_argument(parser: argparse.ArgumentParser, what: str = "cache of compiled code") -> None:
+    """``--cache-dir DIR``, the folder of compiled code (default: ``$SYMQUAD_CACHE_DIR`` or the
+    user's cache folder, :func:`symquad.codegen.generate.resolve_cache_dir`)."""
+    parser.add_argument(
+        "--cache-dir",
+        type=nonempty_path,
+        default=None,
+        metavar="DIR",
+        help=f"{what} (default $SYMQUAD_CACHE_DIR or ~/.cache/symquad)",
+    )
 
 
 def gains_from_args(args: argparse.Namespace):

@@ -323,11 +323,27 @@ def test_multi_rate_outer_loops_run_every_n_samples_with_the_outer_period():
 
 
 def test_outer_ratio_one_is_the_single_rate_law():
-    a = cascade_controller(P).evaluate(STATE, REF)
-    lay = CASCADE_STATE_LAYOUT
-    # the memory's held thrust is the fresh thrust vector and the phase stays 0
-    assert np.array_equal(a["z_next"][lay.slice("thrust_held")], a["thrust_sp"])
-    assert a["z_next"][lay.index("outer_phase")] == 0.0
+    """At outer_ratio 1 every sample runs the outer loops: the integrator moves by vel_i e_v period each
+    sample (the closed form of the module docstring), the held thrust is nothing but the last one, and the
+    thrust vector follows the state at once, whatever the memory held (a held value never leaks in)."""
+    ctl = cascade_controller(P, period=0.005)
+    g, lay = ctl.gains, CASCADE_STATE_LAYOUT
+    z = ctl.initial_memory(STATE)
+    z[lay.slice("thrust_held")] = [5.0, -3.0, 1.0]  # nonsense the single-rate law must ignore
+    x = STATE.copy()
+    for _ in range(3):
+        out = ctl.evaluate(x, REF, z)
+        e_v = out["vel_sp"] - x[3:6]
+        step = np.array([g.vel_i.xy, g.vel_i.xy, g.vel_i.z]) * e_v * 0.005
+        assert np.allclose(out["z_next"][lay.slice("vel_int")] - z[lay.slice("vel_int")], step, rtol=1e-12)
+        assert np.allclose(out["z_next"][lay.slice("vel_prev")], x[3:6], rtol=0, atol=0)
+        assert out["z_next"][lay.index("outer_phase")] == 0.0
+        # the same state with a fresh memory (nothing held) gives the same thrust vector
+        fresh = z.copy()
+        fresh[lay.slice("thrust_held")] = [0.0, 0.0, P.mass * P.gravity]
+        assert np.array_equal(ctl.evaluate(x, REF, fresh)["thrust_sp"], out["thrust_sp"])
+        z = out["z_next"]
+        x = x + np.r_[0.05, -0.02, 0.03, 0.1, 0.05, -0.04, np.zeros(6)]  # the state moves: the thrust follows
 
 
 def test_bad_loop_gains_and_outer_ratio_are_refused():

@@ -172,8 +172,15 @@ def test_a_noisy_cascade_batch_equals_the_same_flights_through_simulate(cache):
         cache_dir=cache,
         threads=2,
     )
-    seeds = flight_seeds(11, N)
-    singles = [
+    singles = _noisy_singles(ctl, x0, wind, chain, 11, cache)
+    assert res.meta["noise"] is True
+    _check(res, singles, x0)
+
+
+def _noisy_singles(ctl, x0, wind, chain, seed, cache):
+    """The batch's flights flown one by one by simulate, each with its flight seed (the second path)."""
+    seeds = flight_seeds(seed, len(x0))
+    return [
         simulate(
             MODEL,
             ctl,
@@ -185,10 +192,8 @@ def test_a_noisy_cascade_batch_equals_the_same_flights_through_simulate(cache):
             backend="compiled",
             cache_dir=cache,
         )
-        for i in range(N)
+        for i in range(len(x0))
     ]
-    assert res.meta["noise"] is True
-    _check(res, singles, x0)
 
 
 def test_bad_cascade_batches_are_refused(cache):
@@ -279,21 +284,7 @@ def test_a_noisy_mission_batch_equals_simulate(cache):
     res = simulate_batch(
         MODEL, ctl, x0, 1.0, disturbances=wind, sensors=chain, seed=5, backend="compiled", cache_dir=cache
     )
-    seeds = flight_seeds(5, n)
-    singles = [
-        simulate(
-            MODEL,
-            ctl,
-            x0[i],
-            1.0,
-            force=wind[i, :3],
-            sensors=chain,
-            seed=int(seeds[i]),
-            backend="compiled",
-            cache_dir=cache,
-        )
-        for i in range(n)
-    ]
+    singles = _noisy_singles(ctl, x0, wind, chain, 5, cache)
     assert res.meta["noise"] is True
     _check(res, singles, x0)
 
